@@ -6,15 +6,17 @@ The loop runs on the paper grid (10 x 360 x 90) with a fake clock, a head that m
 once, and sources that hand over ready-made likelihoods (a 60 x 46 deg stereo field of view
 and one auditory column per step, plus an auditory direction of interest), so the sensor
 front ends cost nothing and what is timed is the loop itself: polling and buffering,
-predict + update (fused), the exploration span, the information gain, the entropy (eq. 12),
-its gradient (eq. 13), the gaze policy and arbitration.
+predict + update (fused), the exploration span, the entropy (eq. 12) and the information
+gain (one pass), the entropy's gradient (eq. 13), the gaze policy and arbitration.
 
 Printed: the median milliseconds per stage and per step (overhead = everything but the
 front ends), the rate in steps per second, and two baselines measured in the same run:
 
 - ``bare core``: the same computations called directly (``BVM.step``,
-  ``BVM.information_gain``, ``bvm.filter.entropy``, ``entropy_gradient``, ``choose_gaze``)
-  without the loop, so ``loop / bare`` is the loop's bookkeeping cost;
+  ``BVM.entropy_and_information_gain``, ``entropy_gradient``, ``choose_gaze``) without the
+  loop, so ``loop / bare`` is the loop's bookkeeping cost;
+- ``separate H and KL``: the same, with the entropy and the information gain as two
+  passes (``bvm.filter.entropy``, ``BVM.information_gain``), i.e. what the fusion saves;
 - ``numpy reference``: those computations on the NumPy reference paths of ``bvm.filter``
   (``backend="numpy"``), i.e. the speed-up of the Numba kernels the loop uses;
 - ``state copy``: one ``np.copyto`` of the filter state (112 B per cell moved), a memory
@@ -32,7 +34,7 @@ import time
 import numpy as np
 
 from bvm import filter as bof
-from bvm.exploration import ExplorationConfig, choose_gaze, information_gain
+from bvm.exploration import ExplorationConfig, choose_gaze
 from bvm.grid import GridSpec
 from bvm.loop import (
     STAGES,
@@ -113,8 +115,13 @@ def _bench_loop(spec: GridSpec) -> dict[str, float]:
     return out
 
 
-def _bench_direct(spec: GridSpec, backend: str, repeats: int) -> float:
-    """Median seconds of step + information gain + entropy + gradient + policy, called directly."""
+def _bench_direct(spec: GridSpec, variant: str, repeats: int) -> float:
+    """Median seconds of step + entropy + information gain + gradient + policy, called directly.
+
+    ``variant``: ``"fused"`` (one pass for entropy and gain, as the loop does), ``"separate"``
+    (one pass each, :func:`bvm.filter.entropy` then :func:`bvm.filter.information_gain`),
+    or ``"numpy"`` (the NumPy reference paths).
+    """
     rng = np.random.default_rng(SEED)
     cfg = ExplorationConfig()
     liks = [_vision_likelihood(spec, rng, 0.0), np.ones((2, *spec.shape), np.float32)]
@@ -123,18 +130,18 @@ def _bench_direct(spec: GridSpec, backend: str, repeats: int) -> float:
     times = []
     for r in range(repeats + 1):
         t0 = time.perf_counter()
-        if backend == "numba":
+        if variant == "fused":
             bvm.step(*liks)
-            bvm.information_gain()
+            H, _gain, _n = bvm.entropy_and_information_gain()
+        elif variant == "separate":
+            bvm.step(*liks)
             H = bof.entropy(bvm.state)
-            grad = bof.entropy_gradient(H, spec)
+            bvm.information_gain()
         else:
             new = bof.step(state, spec, *liks, config=bvm.config, backend="numpy")
-            information_gain(new, state)  # the KL pass (Numba); the NumPy KL is timed below
-            bof.kl_divergence(new, state, backend="numpy")
-            H = bof.entropy(new, backend="numpy")
-            grad = bof.entropy_gradient(H, spec)
+            H, _gain, _n = bof.entropy_and_information_gain(new, state, backend="numpy")
             state = new
+        grad = bof.entropy_gradient(H, spec)
         choose_gaze(grad, spec, heading=(0.0, 0.0), config=cfg)
         if r:  # the first call warms up
             times.append(time.perf_counter() - t0)
@@ -158,7 +165,8 @@ def main() -> None:
     print(f"bench_loop: paper grid {spec.shape} = {spec.n_cells:,} cells, {N_STEPS} steps"
           f"{' (quick)' if QUICK else ''}; median ms")
     loop = _bench_loop(spec)
-    bare = _bench_direct(spec, "numba", N_STEPS)
+    bare = _bench_direct(spec, "fused", N_STEPS)
+    separate = _bench_direct(spec, "separate", N_STEPS)
     ref = _bench_direct(spec, "numpy", NUMPY_REPEATS)
     copy = _bench_copy(spec, N_STEPS)
     print(f"{'stage':<18}{'ms':>9}")
@@ -172,7 +180,8 @@ def main() -> None:
     print()
     print(f"{'variant':<34}{'ms/step':>9}{'steps/s':>9}{'ratio':>9}")
     rows = (("loop (overhead)", loop["overhead"]), ("bare core, Numba (baseline)", bare),
-            ("numpy reference paths", ref), ("state copy (memory floor)", copy))
+            ("bare core, separate H and KL", separate), ("numpy reference paths", ref),
+            ("state copy (memory floor)", copy))
     for name, sec in rows:
         print(f"{name:<34}{1e3 * sec:9.2f}{1.0 / sec:9.1f}{sec / bare:9.2f}")
     print("ratio = time / bare-core time measured in this run; "

@@ -218,6 +218,94 @@ def test_kl_and_information_gain_match_direct_formula(backend):
     assert bof.information_gain(old, old, backend=backend) == (0.0, 0)
 
 
+# More cells than one block of the entropy/divergence kernels (2048), and not a multiple of it.
+MULTI_BLOCK = GridSpec(n_rho=3, rho_min=1.0, rho_max=2.0, theta_range_deg=(-180.0, 180.0), d_theta_deg=4.5,
+                       phi_range_deg=(-10.0, 10.0), d_phi_deg=2.0)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_entropy_and_information_gain_in_one_pass_match_direct_formulas(backend):
+    rng = np.random.default_rng(17)
+    shape = MULTI_BLOCK.shape
+    assert 2048 < MULTI_BLOCK.n_cells and MULTI_BLOCK.n_cells % 2048
+    old = random_state(rng, shape)
+    new = old.copy()
+    # Small, medium and large changes, one cell at the very end (partial last block) and a
+    # change just below / above the tolerance.
+    new[:, :, 0] = random_state(rng, shape)[:, :, 0]
+    new[:, :, 2, 5:9] = random_state(rng, (4, shape[2]))
+    new[:, :, 2, -1, -1] = random_state(rng, (1,))[:, :, 0]
+    new[0, 0, 1, 3, 3] += 5e-7
+    new[1, 0, 1, 3, 3] -= 5e-7
+    new[0, 1, 1, 4, 4] += 2e-5
+    new[1, 1, 1, 4, 4] -= 2e-5
+    p, q = new.astype(np.float64), old.astype(np.float64)
+    changed = np.abs(p - q).max(axis=(0, 1)) > bof.STATE_CHANGE_TOL
+    assert not changed[1, 3, 3] and changed[1, 4, 4] and changed[2, -1, -1]
+    H, gain, count = bof.entropy_and_information_gain(new, old, backend=backend)
+    np.testing.assert_allclose(H, entropy_ref(new), atol=2e-6, rtol=0)
+    assert count == int(changed.sum())
+    assert gain == pytest.approx(kl_ref(new, old)[changed].mean(), rel=1e-5)
+    # The same as the two separate functions, and writes into ``out``.
+    out = np.empty(shape, np.float32)
+    H2, gain2, count2 = bof.entropy_and_information_gain(new, old, out=out, backend=backend)
+    assert H2 is out
+    np.testing.assert_array_equal(out, bof.entropy(new, backend=backend))
+    assert (gain2, count2) == pytest.approx(bof.information_gain(new, old, backend=backend), rel=1e-6)
+    np.testing.assert_allclose(bof.kl_divergence(new, old, backend=backend), kl_ref(new, old), atol=2e-6)
+    assert bof.entropy_and_information_gain(old, old, backend=backend)[1:] == (0.0, 0)
+    with pytest.raises(ValueError, match="one shape"):
+        bof.entropy_and_information_gain(new, old[:, :, :1], backend=backend)
+    with pytest.raises(ValueError, match="C-contiguous float32"):
+        bof.entropy_and_information_gain(new, old, out=np.empty(shape), backend=backend)
+
+
+def test_small_kl_is_accurate_where_two_states_nearly_agree():
+    """KL ~ 1e-8 nats: the log-ratio form stays within float32 rounding (~1e-8 absolute),
+    several times closer than a float32 difference of two logarithms."""
+    rng = np.random.default_rng(18)
+    old = random_state(rng, MULTI_BLOCK.shape)
+    new = old.copy()
+    new[0, 0] += 3e-5
+    new[1, 0] -= 3e-5
+    ref = kl_ref(new, old)
+    assert 1e-10 < np.median(ref) < 1e-7
+    err = np.abs(bof.kl_divergence(new, old) - ref).max()
+    log_difference = (new * (np.log(new) - np.log(old))).sum(axis=(0, 1), dtype=np.float32)
+    assert err < 2e-8
+    assert err < 0.5 * np.abs(log_difference - ref).max()
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_combined_likelihoods_match_float64_product(n):
+    rng = np.random.default_rng(19)
+    liks = [random_likelihood(rng, MULTI_BLOCK.shape) for _ in range(n)]
+    liks[0][:, 0, 0, :] = np.array([1.0, 1e-30], np.float32)[:, None]  # the product would underflow float32
+    liks[1][:, 0, 0, :] = np.array([1.0, 1e-30], np.float32)[:, None]
+    ref = np.ones((2, *MULTI_BLOCK.shape))
+    for L in liks:
+        ref *= L.astype(np.float64)
+    ref /= ref.max(axis=0)
+    for backend in BACKENDS:
+        got = bof.combine_likelihoods(bof.validate_likelihoods(tuple(liks), MULTI_BLOCK.shape), backend=backend)
+        assert got.dtype == np.float32 and got.shape == ref.shape
+        np.testing.assert_allclose(got, ref.astype(np.float32), rtol=1e-6, atol=0)
+        # 1e-60 rounds to an exact "certainly empty" (1, 0), not to the meaningless (0, 0).
+        assert (got[0, 0, 0] == 1.0).all() and (got[1, 0, 0] == 0.0).all()
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_contradicting_likelihoods_raise(backend):
+    a = np.ones((2, *FULL.shape), np.float32)
+    b = np.ones((2, *FULL.shape), np.float32)
+    a[1, 0, 0, 0] = 0.0  # certainly empty ...
+    b[0, 0, 0, 0] = 0.0  # ... and certainly occupied
+    with pytest.raises(ValueError, match="1 cells have contradicting likelihoods"):
+        bof.combine_likelihoods([a, b], backend=backend)
+    with pytest.raises(ValueError, match="contradicting"):
+        bof.step(bof.uniform_state(FULL), FULL, a, b, backend=backend)
+
+
 @pytest.mark.parametrize("spec", [FULL, PARTIAL])
 def test_entropy_gradient_backward_differences(spec):
     rng = np.random.default_rng(8)

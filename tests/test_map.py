@@ -8,7 +8,7 @@ import os
 import h5py
 import numpy as np
 import pytest
-from reference_bof import kl_ref, predict_ref, random_likelihood, random_state, update_ref
+from reference_bof import entropy_ref, kl_ref, predict_ref, random_likelihood, random_state, update_ref
 
 from bvm import filter as bof
 from bvm.filter import FilterConfig
@@ -105,6 +105,11 @@ def test_information_gain_is_mean_kl_over_changed_cells():
     changed = np.abs(bvm.state.astype(np.float64) - before).max(axis=(0, 1)) > bof.STATE_CHANGE_TOL
     assert count == int(changed.sum())
     assert gain == pytest.approx(kl_ref(bvm.state, before)[changed].mean(), abs=2e-6)
+    # The one-pass variant gives the same gain and the entropy of the state now.
+    H = np.empty(SPEC.shape, np.float32)
+    H_out, gain1, count1 = bvm.entropy_and_information_gain(out=H)
+    assert H_out is H and (gain1, count1) == pytest.approx((gain, count), rel=1e-6)
+    np.testing.assert_allclose(H, entropy_ref(bvm.state), atol=2e-6)
 
 
 # ----------------------------------------------------------------------- rotation

@@ -30,7 +30,9 @@ __all__ = [
     "check_likelihood_kernel",
     "entropy_kernel",
     "kl_kernel",
-    "changed_kernel",
+    "gain_kernel",
+    "entropy_gain_kernel",
+    "multiply_likelihood_kernel",
     "fast_log",
 ]
 
@@ -355,37 +357,134 @@ def check_likelihood_kernel(lik, N):
 
 
 # ---------------------------------------------------------------- entropy, divergence
+# Cells per block of the entropy/divergence passes. Each block accumulates over the 14
+# planes plane by plane, so the innermost loop runs over contiguous cells and vectorises
+# (a per-cell loop over the planes, stride N, does not); three float32 accumulators of
+# this many cells (24 KiB) stay in the L1 cache.
+_METRIC_BLOCK = 2048
+
+
+@njit(inline="always", **_KERNEL_OPTS)
+def _metric_block(new, old, H, kl, diff, N, start, w, want_h, want_kl):
+    """Accumulate over the 14 states, for cells ``start .. start + w - 1``:
+
+    - ``H[start + n] = -sum_s p_s log p_s`` (eq. 12) if ``want_h``,
+    - ``kl[n] = sum_s p_s log(p_s / q_s)`` and ``diff[n] = max_s |p_s - q_s|`` if ``want_kl``,
+
+    with ``p = new``, ``q = old``. ``want_*`` are compile-time constants after inlining.
+    """
+    for n in range(w):
+        if want_h:
+            H[_U(start + n)] = _ZERO
+        if want_kl:
+            kl[_U(n)] = _ZERO
+            diff[_U(n)] = _ZERO
+    for s in range(N_STATES):
+        off = s * N + start
+        for n in range(w):
+            p = new[_U(off + n)]
+            if want_h:
+                H[_U(start + n)] -= p * fast_log(p)
+            if want_kl:
+                q = old[_U(off + n)]
+                # The log of the ratio, not a difference of two logs: when p and q are
+                # close (small gains) it is several times more accurate in float32.
+                kl[_U(n)] += p * fast_log(p / q)
+                a = abs(p - q)
+                d = diff[_U(n)]
+                diff[_U(n)] = a if a > d else d
+
+
 @njit(parallel=True, **_KERNEL_OPTS)
 def entropy_kernel(src, dst, N):
     """Eq. (12): ``dst[n] = -sum_s p_s log p_s`` over the 14 joint states (nats)."""
-    for n in prange(N):
-        h = _ZERO
-        for s in range(N_STATES):
-            p = src[s * N + n]
-            h -= p * fast_log(p)
-        dst[n] = h
+    n_blocks = (N + _METRIC_BLOCK - 1) // _METRIC_BLOCK
+    for b in prange(n_blocks):
+        start = b * _METRIC_BLOCK
+        w = min(_METRIC_BLOCK, N - start)
+        _metric_block(src, src, dst, dst, dst, N, start, w, True, False)
 
 
 @njit(parallel=True, **_KERNEL_OPTS)
 def kl_kernel(new, old, dst, N):
-    """``dst[n] = sum_s new_s (log new_s - log old_s)`` (nats), clipped at 0."""
-    for n in prange(N):
-        d = _ZERO
-        for s in range(N_STATES):
-            p = new[s * N + n]
-            d += p * (fast_log(p) - fast_log(old[s * N + n]))
-        dst[n] = d if d > _ZERO else _ZERO
+    """``dst[n] = sum_s new_s log(new_s / old_s)`` (nats), clipped at 0."""
+    n_blocks = (N + _METRIC_BLOCK - 1) // _METRIC_BLOCK
+    for b in prange(n_blocks):
+        start = b * _METRIC_BLOCK
+        w = min(_METRIC_BLOCK, N - start)
+        kl = np.empty(w, dtype=np.float32)
+        diff = np.empty(w, dtype=np.float32)
+        _metric_block(new, old, dst, kl, diff, N, start, w, False, True)
+        for n in range(w):
+            dst[_U(start + n)] = kl[_U(n)] if kl[_U(n)] > _ZERO else _ZERO
+
+
+@njit(inline="always", **_KERNEL_OPTS)
+def _gain_sweep(new, old, H, N, tol, want_h):
+    n_blocks = (N + _METRIC_BLOCK - 1) // _METRIC_BLOCK
+    sums = np.zeros(n_blocks, dtype=np.float64)
+    counts = np.zeros(n_blocks, dtype=np.int64)
+    for b in prange(n_blocks):
+        start = b * _METRIC_BLOCK
+        w = min(_METRIC_BLOCK, N - start)
+        kl = np.empty(w, dtype=np.float32)
+        diff = np.empty(w, dtype=np.float32)
+        _metric_block(new, old, H, kl, diff, N, start, w, want_h, True)
+        total = 0.0
+        count = 0
+        for n in range(w):
+            if diff[_U(n)] > tol:
+                d = kl[_U(n)]
+                total += d if d > _ZERO else _ZERO
+                count += 1
+        sums[b] = total
+        counts[b] = count
+    return sums.sum(), counts.sum()
 
 
 @njit(parallel=True, **_KERNEL_OPTS)
-def changed_kernel(new, old, changed, N, tol):
-    """``changed[n] = 1`` where some ``|new_s - old_s| > tol`` over the 14 states, else 0.
+def gain_kernel(new, old, N, tol):
+    """``(sum of KL(new || old) over the changed cells, their count)``; a cell changed when
+    one of its 14 probabilities moved by more than ``tol``. KL per cell clipped at 0."""
+    return _gain_sweep(new, old, new, N, tol, False)
 
-    Kept apart from the logarithms of :func:`kl_kernel` so that both loops stay simple.
+
+@njit(parallel=True, **_KERNEL_OPTS)
+def entropy_gain_kernel(new, old, H, N, tol):
+    """:func:`entropy_kernel` of ``new`` into ``H`` and :func:`gain_kernel`, in one pass."""
+    return _gain_sweep(new, old, H, N, tol, True)
+
+
+# ------------------------------------------------------------------- likelihood product
+@njit(parallel=True, cache=True, error_model="numpy")
+def multiply_likelihood_kernel(acc, lik, out, N):
+    """``out = acc * lik`` per cell (eq. 6's product over sensors), each pair rescaled to a
+    maximum of 1, in float64 so that a product of two small values cannot underflow to
+    (0, 0). Both inputs: validated pairs (finite, >= 0, not both zero); ``out`` may be
+    ``acc``.
+
+    Returns the number of *contradicting* cells, where one factor is (x, 0) and the other
+    (0, y): their product is (0, 0).
     """
-    for n in prange(N):
-        diff = _ZERO
-        for s in range(N_STATES):
-            a = abs(new[s * N + n] - old[s * N + n])
-            diff = a if a > diff else diff
-        changed[n] = _ONE if diff > tol else _ZERO
+    n_blocks = (N + _BLOCK - 1) // _BLOCK
+    conflicts = np.zeros(n_blocks, dtype=np.int64)
+    for b in prange(n_blocks):
+        start = b * _BLOCK
+        stop = min(start + _BLOCK, N)
+        bad = 0
+        for n in range(start, stop):
+            a0 = np.float64(acc[_U(n)])
+            a1 = np.float64(acc[_U(N + n)])
+            x0 = np.float64(lik[_U(n)])
+            x1 = np.float64(lik[_U(N + n)])
+            y0 = (a0 / max(a0, a1)) * (x0 / max(x0, x1))
+            y1 = (a1 / max(a0, a1)) * (x1 / max(x0, x1))
+            m = max(y0, y1)
+            # Branch-free so that the loop vectorises; a contradicting cell gets (0, 0),
+            # which the caller reports.
+            bad += 1 if m == 0.0 else 0
+            r = 1.0 / (m if m > 0.0 else 1.0)
+            out[_U(n)] = np.float32(y0 * r)
+            out[_U(N + n)] = np.float32(y1 * r)
+        conflicts[b] = bad
+    return conflicts.sum()

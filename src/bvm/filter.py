@@ -51,6 +51,7 @@ __all__ = [
     "entropy_gradient",
     "kl_divergence",
     "information_gain",
+    "entropy_and_information_gain",
     "shift_state",
     "STATE_CHANGE_TOL",
 ]
@@ -219,16 +220,41 @@ def prepare_likelihood(likelihoods: tuple[NDArray, ...], spec_shape: tuple[int, 
     return lik, int(_kernels.check_likelihood_kernel(lik.reshape(-1), lik[0].size)[3])
 
 
-def combine_likelihoods(likelihoods: list[NDArray[np.float32]]) -> NDArray[np.float32]:
-    """Product over sensors (eq. 6) of validated likelihoods, each pair rescaled to max 1."""
+def combine_likelihoods(likelihoods: list[NDArray[np.float32]], *, backend: str = "numba") -> NDArray[np.float32]:
+    """Product over sensors (eq. 6) of validated likelihoods, each pair rescaled to max 1.
+
+    The product is formed in float64 per cell, so it cannot underflow. Raises ValueError
+    where two sensors contradict each other outright (one says ``P(Z | O=1) = 0``, another
+    ``P(Z | O=0) = 0``): no occupancy explains both.
+    """
+    _check_backend(backend)
     if len(likelihoods) == 1:
         return likelihoods[0]
-    acc = np.ones_like(likelihoods[0], dtype=np.float64)
-    for lik in likelihoods:
-        lik64 = lik.astype(np.float64)
-        acc *= lik64 / lik64.max(axis=0)
-        acc /= acc.max(axis=0)  # keep the pair's maximum at 1: no underflow
-    return acc.astype(np.float32)
+    if backend == "numpy":
+        acc = np.ones_like(likelihoods[0], dtype=np.float64)
+        n_conflicts = 0
+        for lik in likelihoods:
+            lik64 = lik.astype(np.float64)
+            acc *= lik64 / lik64.max(axis=0)
+            m = acc.max(axis=0)
+            bad = m == 0.0
+            n_conflicts = max(n_conflicts, int(bad.sum()))
+            acc /= np.where(bad, 1.0, m)  # keep the pair's maximum at 1: no underflow
+        out = acc.astype(np.float32)
+    else:
+        out = np.empty_like(likelihoods[0], dtype=np.float32)
+        acc = likelihoods[0]
+        n_conflicts = 0
+        for lik in likelihoods[1:]:
+            n_conflicts = max(n_conflicts, int(_kernels.multiply_likelihood_kernel(
+                acc.reshape(-1), lik.reshape(-1), out.reshape(-1), out[0].size)))
+            acc = out
+    if n_conflicts:
+        raise ValueError(
+            f"{n_conflicts} cells have contradicting likelihoods: one sensor gives P(Z|O=1) = 0 and another "
+            "P(Z|O=0) = 0 there; give each sensor a likelihood floor (no sensor is ever certain)"
+        )
+    return out
 
 
 # --------------------------------------------------------------------------- the prior
@@ -422,14 +448,19 @@ def entropy_gradient(H: NDArray, spec: GridSpec) -> NDArray[np.float32]:
     return g
 
 
-def kl_divergence(new: NDArray, old: NDArray, *, out: NDArray | None = None,
-                  backend: str = "numba") -> NDArray[np.float32]:
-    """Per-cell ``KL(new || old) = sum_s new_s log(new_s / old_s)`` over the 14 states (nats)."""
-    _check_backend(backend)
+def _check_pair(new: NDArray, old: NDArray) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     new = np.ascontiguousarray(new, dtype=np.float32)
     old = np.ascontiguousarray(old, dtype=np.float32)
     if new.shape != old.shape or new.ndim != 5 or new.shape[:2] != (2, N_VELOCITIES):
         raise ValueError(f"new and old must be states of one shape (2, 7, ...), got {new.shape}, {old.shape}")
+    return new, old
+
+
+def kl_divergence(new: NDArray, old: NDArray, *, out: NDArray | None = None,
+                  backend: str = "numba") -> NDArray[np.float32]:
+    """Per-cell ``KL(new || old) = sum_s new_s log(new_s / old_s)`` over the 14 states (nats)."""
+    _check_backend(backend)
+    new, old = _check_pair(new, old)
     out = _output(out, new.shape[2:])
     if backend == "numpy":
         p, q = new.astype(np.float64), old.astype(np.float64)
@@ -437,6 +468,12 @@ def kl_divergence(new: NDArray, old: NDArray, *, out: NDArray | None = None,
     else:
         _kernels.kl_kernel(new.reshape(-1), old.reshape(-1), out.reshape(-1), out.size)
     return out
+
+
+def _gain_numpy(new: NDArray, old: NDArray, tol: float) -> tuple[float, int]:
+    changed = np.abs(new.astype(np.float64) - old).max(axis=(0, 1)) > tol
+    kl = kl_divergence(new, old, backend="numpy")
+    return float(kl[changed].astype(np.float64).sum()), int(changed.sum())
 
 
 def information_gain(new: NDArray, old: NDArray, *, tol: float = STATE_CHANGE_TOL,
@@ -447,23 +484,33 @@ def information_gain(new: NDArray, old: NDArray, *, tol: float = STATE_CHANGE_TO
     Returns ``(0.0, 0)`` when nothing changed. (SPEC.md section 7, Fig. 12's metric.)
     """
     _check_backend(backend)
-    new = np.ascontiguousarray(new, dtype=np.float32)
-    old = np.ascontiguousarray(old, dtype=np.float32)
-    if new.shape != old.shape:
-        raise ValueError(f"new and old must have one shape, got {new.shape}, {old.shape}")
+    new, old = _check_pair(new, old)
     if backend == "numpy":
-        changed = np.abs(new.astype(np.float64) - old).max(axis=(0, 1)) > tol
-        kl = kl_divergence(new, old, backend="numpy")
-        total, count = float(kl[changed].astype(np.float64).sum()), int(changed.sum())
+        total, count = _gain_numpy(new, old, tol)
     else:
-        n_cells = new[0, 0].size
-        kl = np.empty(n_cells, dtype=np.float32)
-        changed = np.empty(n_cells, dtype=np.float32)
-        _kernels.kl_kernel(new.reshape(-1), old.reshape(-1), kl, n_cells)
-        _kernels.changed_kernel(new.reshape(-1), old.reshape(-1), changed, n_cells, np.float32(tol))
-        kl *= changed
-        total, count = float(kl.sum(dtype=np.float64)), int(changed.sum(dtype=np.float64))
-    return (total / count if count else 0.0), int(count)
+        total, count = _kernels.gain_kernel(new.reshape(-1), old.reshape(-1), new[0, 0].size, np.float32(tol))
+    return (float(total) / count if count else 0.0), int(count)
+
+
+def entropy_and_information_gain(new: NDArray, old: NDArray, *, tol: float = STATE_CHANGE_TOL,
+                                 out: NDArray | None = None,
+                                 backend: str = "numba") -> tuple[NDArray[np.float32], float, int]:
+    """``(entropy(new), *information_gain(new, old))`` in one pass over both states.
+
+    What the perception loop needs after each step (eq. 12 for the gaze policy, the gain
+    for the diagnostics); the Numba path reads each state once and takes 14 + 14
+    logarithms per cell instead of 14 + 28.
+    """
+    _check_backend(backend)
+    new, old = _check_pair(new, old)
+    H = _output(out, new.shape[2:])
+    if backend == "numpy":
+        entropy(new, out=H, backend="numpy")
+        total, count = _gain_numpy(new, old, tol)
+    else:
+        total, count = _kernels.entropy_gain_kernel(new.reshape(-1), old.reshape(-1), H.reshape(-1), H.size,
+                                                    np.float32(tol))
+    return H, (float(total) / count if count else 0.0), int(count)
 
 
 # -------------------------------------------------------------------------- egomotion

@@ -185,6 +185,14 @@ class BVM:
         """
         return bof.information_gain(self._front, self._back, tol=tol)
 
+    def entropy_and_information_gain(self, *, out: NDArray | None = None,
+                                     tol: float = STATE_CHANGE_TOL) -> tuple[NDArray[np.float32], float, int]:
+        """:meth:`entropy` and :meth:`information_gain` in one pass: ``(H, mean, n_changed)``.
+
+        ``out``: an optional C-contiguous float32 ``spec.shape`` array to write ``H`` into.
+        """
+        return bof.entropy_and_information_gain(self._front, self._back, tol=tol, out=out)
+
     # --------------------------------------------------------------- egomotion
     def rotate(self, d_theta: float, d_phi: float = 0.0) -> tuple[int, int]:
         """Compensate a rotation of the head by an index shift (paper section II-B.2).

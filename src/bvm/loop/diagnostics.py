@@ -10,7 +10,7 @@ __all__ = ["StageTimings", "StepDiagnostics", "RunResult", "STAGES"]
 #: The stages of one step, in execution order (see :class:`bvm.loop.PerceptionLoop`).
 STAGES = (
     "poll", "rotate", "vision", "audition", "filter",
-    "span", "information_gain", "entropy", "gradient", "policy", "command",
+    "span", "metrics", "gradient", "policy", "command",
 )
 
 
@@ -19,7 +19,8 @@ class StageTimings:
     """Compute time of each stage of one step, seconds (``time.perf_counter``, not the loop clock).
 
     ``vision`` and ``audition`` are the sensor front ends (likelihood computation);
-    ``filter`` is prediction + update. The loop's own overhead is :attr:`overhead_s`
+    ``filter`` is prediction + update; ``metrics`` the entropy (eq. 12) and the information
+    gain, computed together in one pass. The loop's own overhead is :attr:`overhead_s`
     (everything but the front ends).
     """
 
@@ -29,8 +30,7 @@ class StageTimings:
     audition: float = 0.0
     filter: float = 0.0
     span: float = 0.0
-    information_gain: float = 0.0
-    entropy: float = 0.0
+    metrics: float = 0.0
     gradient: float = 0.0
     policy: float = 0.0
     command: float = 0.0

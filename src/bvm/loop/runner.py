@@ -20,12 +20,14 @@ time of the first step), in this order:
    fused pass, the same as ``predict(); update(*L)``), or ``BVM.predict()`` alone when
    nothing is due.
 5. *span*: :class:`bvm.exploration.ExplorationSpan` marks the directions the likelihoods inform.
-6. *information_gain*: ``BVM.information_gain()``, the mean KL divergence over the changed
-   cells between the new state and the state before the prediction (after the rotation,
-   which relabels cells and adds no information), as :func:`bvm.exploration.information_gain`.
-7. *entropy*, *gradient*, *policy*: eq. 12, eq. 13 (``bvm.filter``) and
-   :func:`bvm.exploration.choose_gaze` from the head pose at the step, then
-   :func:`bvm.loop.attention.arbitrate` with the auditory interest.
+6. *metrics*: ``BVM.entropy_and_information_gain()``, one pass over two states: the
+   entropy (eq. 12) of the new state, and the information gain, the mean KL divergence
+   over the changed cells between the new state and the state before the prediction
+   (after the rotation, which relabels cells and adds no information), as
+   :func:`bvm.exploration.information_gain`.
+7. *gradient*, *policy*: eq. 13 (``bvm.filter``) and :func:`bvm.exploration.choose_gaze`
+   from the head pose at the step, then :func:`bvm.loop.attention.arbitrate` with the
+   auditory interest.
 8. *command*: ``Head.command(pan, tilt)``.
 
 :meth:`PerceptionLoop.run` sleeps until each step's due time, so steps are evenly spaced
@@ -82,7 +84,8 @@ class OccupancyMap(Protocol):
     """What the loop needs of the map (``bvm.map.BVM`` provides it).
 
     ``step(*likelihoods)`` is ``predict()`` then ``update(*likelihoods)`` (fused);
-    ``information_gain()`` returns ``(mean KL over the changed cells, their count)``
+    ``entropy_and_information_gain(out=H)`` returns ``(H, mean KL over the changed cells,
+    their count)``: the entropy (eq. 12) of the state now, written into ``H``, and the gain
     between the state now and the state before the last prediction.
     """
 
@@ -95,7 +98,9 @@ class OccupancyMap(Protocol):
 
     def step(self, *likelihoods: NDArray[np.float32]) -> Any: ...
 
-    def information_gain(self) -> tuple[float, int]: ...
+    def entropy_and_information_gain(
+        self, *, out: NDArray[np.float32] | None = None
+    ) -> tuple[NDArray[np.float32], float, int]: ...
 
     def rotate(self, d_theta: float, d_phi: float) -> Any: ...
 
@@ -269,30 +274,28 @@ class PerceptionLoop:
         span = self.span.observe(*liks)
         c6 = time.perf_counter()
         tm["span"] = c6 - c5
-        gain, _n_changed = self.map.information_gain()
+        # Eq. 12 and the information gain, one pass over the new and the previous state.
+        H, gain, _n_changed = self.map.entropy_and_information_gain(out=self._H)
         c7 = time.perf_counter()
-        tm["information_gain"] = c7 - c6
+        tm["metrics"] = c7 - c6
 
-        # Eq. 12, eq. 13 and the gaze policy (skipped when the gaze is fixed).
+        # Eq. 13 and the gaze policy (skipped when the gaze is fixed).
         target = None
-        c8 = c9 = c7
+        c8 = c7
         if cfg.gaze != "fixed":
-            H = bof.entropy(self.map.state, out=self._H)
-            c8 = time.perf_counter()
             grad = bof.entropy_gradient(H, self.spec)
-            c9 = time.perf_counter()
+            c8 = time.perf_counter()
             target = choose_gaze(
                 grad, self.spec, heading=(pose.pan, pose.tilt), config=self.exploration, reachable=self._reachable,
                 visited=self.memory.visited(),
             )
-        tm["entropy"] = c8 - c7
-        tm["gradient"] = c9 - c8
+        tm["gradient"] = c8 - c7
         decision, self.memory = arbitrate(
             target, interest, t=t_k, memory=self.memory, config=cfg, exploration=self.exploration,
             heading=(pose.pan, pose.tilt),
         )
         c10 = time.perf_counter()
-        tm["policy"] = c10 - c9
+        tm["policy"] = c10 - c8
         if self.head is not None and decision.source != "none":
             self.head.command(decision.pan, decision.tilt)
         tm["command"] = time.perf_counter() - c10
