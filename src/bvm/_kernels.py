@@ -30,9 +30,9 @@ __all__ = [
     "check_likelihood_kernel",
     "entropy_kernel",
     "kl_kernel",
-    "gain_kernel",
     "entropy_gain_kernel",
     "multiply_likelihood_kernel",
+    "gradient_kernel",
     "fast_log",
 ]
 
@@ -93,8 +93,10 @@ def _bits_f32(typingctx, x):
 
 
 @njit(inline="always", **_KERNEL_OPTS)
-def fast_log(x):
-    """Natural log of a float32 ``x > 0`` (finite result, about -87.3, for x = 0)."""
+def _log_parts(x):
+    """``(e, f)`` with ``log x = e * ln 2 + f`` (``e`` integral, ``|f| <= ln(2) / 2`` about):
+    :func:`fast_log` before its last, largest addition. For two close inputs, the
+    difference of the ``f`` parts keeps float32 accuracy that the full logarithms lose."""
     bits = _f32_bits(x)
     e = ((bits >> np.int32(23)) & np.int32(0xFF)) - np.int32(126)
     m = _bits_f32((bits & np.int32(0x007FFFFF)) | np.int32(0x3F000000))  # in [0.5, 1)
@@ -115,7 +117,14 @@ def fast_log(x):
     y = y * m * z
     y = y + _LN2_LO * fe
     y = y - _HALF * z
-    return m + y + _LN2_HI * fe
+    return fe, m + y
+
+
+@njit(inline="always", **_KERNEL_OPTS)
+def fast_log(x):
+    """Natural log of a float32 ``x > 0`` (finite result, about -87.3, for x = 0)."""
+    fe, f = _log_parts(x)
+    return f + _LN2_HI * fe
 
 
 # --------------------------------------------------------------------------- prediction
@@ -362,97 +371,93 @@ def check_likelihood_kernel(lik, N):
 # (a per-cell loop over the planes, stride N, does not); three float32 accumulators of
 # this many cells (24 KiB) stay in the L1 cache.
 _METRIC_BLOCK = 2048
+# No "reassoc" here: with it LLVM may rewrite ``kl += p * (lp - lq)`` as
+# ``(kl + p * lp) - p * lq`` (sharing ``p * lp`` with the entropy), an accumulator that
+# cancels and loses about 1e-5 of the gain. The accumulators are per cell, so the loops
+# over cells vectorise without reassociation.
+_METRIC_OPTS = dict(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract"})
 
 
-@njit(inline="always", **_KERNEL_OPTS)
+@njit(inline="always", **_METRIC_OPTS)
 def _metric_block(new, old, H, kl, diff, N, start, w, want_h, want_kl):
-    """Accumulate over the 14 states, for cells ``start .. start + w - 1``:
+    """Accumulate over the 14 states, for cells ``n = start .. start + w - 1``:
 
-    - ``H[start + n] = -sum_s p_s log p_s`` (eq. 12) if ``want_h``,
-    - ``kl[n] = sum_s p_s log(p_s / q_s)`` and ``diff[n] = max_s |p_s - q_s|`` if ``want_kl``,
+    - ``H[n] = -sum_s p_s log p_s`` (eq. 12) if ``want_h``,
+    - ``kl[n] = sum_s p_s (log p_s - log q_s)`` and ``diff[n] = max_s |p_s - q_s|`` if ``want_kl``,
 
     with ``p = new``, ``q = old``. ``want_*`` are compile-time constants after inlining.
+    No log of the ratio ``p / q``: the division would cost more than a logarithm.
     """
-    for n in range(w):
+    stop = start + w
+    for n in range(start, stop):
         if want_h:
-            H[_U(start + n)] = _ZERO
+            H[_U(n)] = _ZERO
         if want_kl:
             kl[_U(n)] = _ZERO
             diff[_U(n)] = _ZERO
     for s in range(N_STATES):
-        off = s * N + start
-        for n in range(w):
+        off = s * N
+        for n in range(start, stop):
             p = new[_U(off + n)]
+            ep, fp = _log_parts(p)
             if want_h:
-                H[_U(start + n)] -= p * fast_log(p)
+                H[_U(n)] -= p * (fp + _LN2_HI * ep)
             if want_kl:
                 q = old[_U(off + n)]
-                # The log of the ratio, not a difference of two logs: when p and q are
-                # close (small gains) it is several times more accurate in float32.
-                kl[_U(n)] += p * fast_log(p / q)
+                eq, fq = _log_parts(q)
+                # log p - log q with the exponents' parts cancelled first (see _log_parts).
+                kl[_U(n)] += p * ((fp - fq) + _LN2_HI * (ep - eq))
                 a = abs(p - q)
                 d = diff[_U(n)]
                 diff[_U(n)] = a if a > d else d
 
 
-@njit(parallel=True, **_KERNEL_OPTS)
+@njit(parallel=True, **_METRIC_OPTS)
 def entropy_kernel(src, dst, N):
     """Eq. (12): ``dst[n] = -sum_s p_s log p_s`` over the 14 joint states (nats)."""
     n_blocks = (N + _METRIC_BLOCK - 1) // _METRIC_BLOCK
     for b in prange(n_blocks):
         start = b * _METRIC_BLOCK
-        w = min(_METRIC_BLOCK, N - start)
-        _metric_block(src, src, dst, dst, dst, N, start, w, True, False)
+        _metric_block(src, src, dst, dst, dst, N, start, min(_METRIC_BLOCK, N - start), True, False)
 
 
-@njit(parallel=True, **_KERNEL_OPTS)
+@njit(parallel=True, **_METRIC_OPTS)
 def kl_kernel(new, old, dst, N):
     """``dst[n] = sum_s new_s log(new_s / old_s)`` (nats), clipped at 0."""
+    diff = np.empty(N, dtype=np.float32)
     n_blocks = (N + _METRIC_BLOCK - 1) // _METRIC_BLOCK
     for b in prange(n_blocks):
         start = b * _METRIC_BLOCK
         w = min(_METRIC_BLOCK, N - start)
-        kl = np.empty(w, dtype=np.float32)
-        diff = np.empty(w, dtype=np.float32)
-        _metric_block(new, old, dst, kl, diff, N, start, w, False, True)
-        for n in range(w):
-            dst[_U(start + n)] = kl[_U(n)] if kl[_U(n)] > _ZERO else _ZERO
+        _metric_block(new, old, dst, dst, diff, N, start, w, False, True)
+        for n in range(start, start + w):
+            dst[_U(n)] = dst[_U(n)] if dst[_U(n)] > _ZERO else _ZERO
 
 
-@njit(inline="always", **_KERNEL_OPTS)
-def _gain_sweep(new, old, H, N, tol, want_h):
+@njit(parallel=True, **_METRIC_OPTS)
+def entropy_gain_kernel(new, old, H, N, tol):
+    """:func:`entropy_kernel` of ``new`` into ``H``, and ``(sum of KL(new || old) over the
+    changed cells, their count)`` in the same pass; a cell changed when one of its 14
+    probabilities moved by more than ``tol``. KL per cell clipped at 0."""
     n_blocks = (N + _METRIC_BLOCK - 1) // _METRIC_BLOCK
     sums = np.zeros(n_blocks, dtype=np.float64)
     counts = np.zeros(n_blocks, dtype=np.int64)
+    kl = np.empty(N, dtype=np.float32)
+    diff = np.empty(N, dtype=np.float32)
     for b in prange(n_blocks):
         start = b * _METRIC_BLOCK
         w = min(_METRIC_BLOCK, N - start)
-        kl = np.empty(w, dtype=np.float32)
-        diff = np.empty(w, dtype=np.float32)
-        _metric_block(new, old, H, kl, diff, N, start, w, want_h, True)
-        total = 0.0
+        _metric_block(new, old, H, kl, diff, N, start, w, True, True)
+        total = 0.0  # float64: the order of a vectorised float32 sum would show in the mean
         count = 0
-        for n in range(w):
-            if diff[_U(n)] > tol:
-                d = kl[_U(n)]
-                total += d if d > _ZERO else _ZERO
-                count += 1
+        for n in range(start, start + w):
+            changed = diff[_U(n)] > tol
+            d = kl[_U(n)]
+            total += d if changed and d > _ZERO else _ZERO
+            count += 1 if changed else 0
         sums[b] = total
         counts[b] = count
     return sums.sum(), counts.sum()
-
-
-@njit(parallel=True, **_KERNEL_OPTS)
-def gain_kernel(new, old, N, tol):
-    """``(sum of KL(new || old) over the changed cells, their count)``; a cell changed when
-    one of its 14 probabilities moved by more than ``tol``. KL per cell clipped at 0."""
-    return _gain_sweep(new, old, new, N, tol, False)
-
-
-@njit(parallel=True, **_KERNEL_OPTS)
-def entropy_gain_kernel(new, old, H, N, tol):
-    """:func:`entropy_kernel` of ``new`` into ``H`` and :func:`gain_kernel`, in one pass."""
-    return _gain_sweep(new, old, H, N, tol, True)
 
 
 # ------------------------------------------------------------------- likelihood product
@@ -488,3 +493,33 @@ def multiply_likelihood_kernel(acc, lik, out, N):
             out[_U(N + n)] = np.float32(y1 * r)
         conflicts[b] = bad
     return conflicts.sum()
+
+
+# ------------------------------------------------------------------- entropy gradient
+@njit(parallel=True, **_KERNEL_OPTS)
+def gradient_kernel(H, g, R, T, P, wraps):
+    """Eq. (13), flat: ``g[a * N + n] = H[n] - H[predecessor of n along axis a]``, 0 where
+    there is none (first distance and elevation layers; first azimuth column unless the
+    azimuth wraps). ``H``: ``N = R * T * P`` values; ``g``: ``3 * N``."""
+    N = R * T * P
+    TP = T * P
+    for row in prange(R * T):
+        i = row // T
+        j = row - i * T
+        base = row * P
+        if i > 0:
+            for k in range(P):
+                g[_U(base + k)] = H[_U(base + k)] - H[_U(base - TP + k)]
+        else:
+            for k in range(P):
+                g[_U(base + k)] = _ZERO
+        if j > 0 or wraps:
+            prev = base - P if j > 0 else base + (T - 1) * P
+            for k in range(P):
+                g[_U(N + base + k)] = H[_U(base + k)] - H[_U(prev + k)]
+        else:
+            for k in range(P):
+                g[_U(N + base + k)] = _ZERO
+        g[_U(2 * N + base)] = _ZERO
+        for k in range(1, P):
+            g[_U(2 * N + base + k)] = H[_U(base + k)] - H[_U(base + k - 1)]

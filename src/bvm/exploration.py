@@ -208,13 +208,15 @@ class GazeTarget:
 
 
 # --------------------------------------------------------------------------- kernels
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(parallel=True, cache=True, error_model="numpy")
 def _column_max_sq_kernel(grad: np.ndarray, out: np.ndarray) -> bool:  # pragma: no cover - numba
     n_rho, n_theta, n_phi = grad.shape[1], grad.shape[2], grad.shape[3]
-    total = 0.0  # NaN or inf anywhere makes the sum non-finite (the selects below drop NaN)
-    for j in range(n_theta):
+    # NaN or inf anywhere makes a column's sum non-finite (the selects below drop NaN).
+    totals = np.zeros(n_theta)
+    for j in numba.prange(n_theta):
         for k in range(n_phi):
             out[j, k] = 0.0
+        total = 0.0
         for i in range(n_rho):
             for k in range(n_phi):
                 g0 = grad[0, i, j, k]
@@ -224,13 +226,14 @@ def _column_max_sq_kernel(grad: np.ndarray, out: np.ndarray) -> bool:  # pragma:
                 total += m
                 o = out[j, k]
                 out[j, k] = m if m > o else o
-    return np.isfinite(total)
+        totals[j] = total
+    return np.isfinite(totals.sum())
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath=True)
+@numba.njit(parallel=True, cache=True, error_model="numpy", fastmath=True)
 def _observed_kernel(lik: np.ndarray, rtol: float, out: np.ndarray) -> None:  # pragma: no cover - numba
     n_rho, n_theta, n_phi = lik.shape[1], lik.shape[2], lik.shape[3]
-    for j in range(n_theta):
+    for j in numba.prange(n_theta):
         for i in range(n_rho):
             for k in range(n_phi):
                 a = lik[0, i, j, k]
@@ -272,8 +275,13 @@ def _column_directions(spec: GridSpec) -> NDArray[np.float64]:
 
 def angle_from_heading(spec: GridSpec, *headings: tuple[float, float]) -> NDArray[np.float64]:
     """``(n_theta, n_phi)`` great-circle angle (radians) from each column to the nearest of ``headings`` (pan, tilt)."""
-    h = np.stack([angles_to_direction(p, t) for p, t in headings], axis=1)  # (3, m)
-    cos = (_column_directions(spec) @ h).max(axis=-1)
+    if not headings:
+        raise ValueError("angle_from_heading needs at least one (pan, tilt) heading")
+    directions = _column_directions(spec)
+    cos = directions @ angles_to_direction(*headings[0])
+    for pan, tilt in headings[1:]:
+        # One heading at a time: a max over a short last axis is slow in NumPy.
+        np.maximum(cos, directions @ angles_to_direction(pan, tilt), out=cos)
     return np.arccos(np.clip(cos, -1.0, 1.0))
 
 

@@ -429,17 +429,23 @@ def entropy(state: NDArray, *, out: NDArray | None = None, backend: str = "numba
     return out
 
 
-def entropy_gradient(H: NDArray, spec: GridSpec) -> NDArray[np.float32]:
+def entropy_gradient(H: NDArray, spec: GridSpec, *, out: NDArray | None = None,
+                     backend: str = "numba") -> NDArray[np.float32]:
     """Eq. (13): backward differences ``[H(c) - H(c_rho-), H(c) - H(c_theta-), H(c) - H(c_phi-)]``.
 
-    Unit cell edges in log-spherical space; returns ``(3, *spec.shape)``. Azimuth wraps on a
-    full circle; the first distance and elevation layers (and the first azimuth column of a
-    partial range) have no predecessor and get 0. Memory-bound slicing, NumPy only.
+    Unit cell edges in log-spherical space; returns ``(3, *spec.shape)`` (into ``out`` if
+    given). Azimuth wraps on a full circle; the first distance and elevation layers (and
+    the first azimuth column of a partial range) have no predecessor and get 0.
     """
-    H = np.asarray(H, dtype=np.float32)
+    _check_backend(backend)
+    H = np.ascontiguousarray(H, dtype=np.float32)
     if H.shape != spec.shape:
         raise ValueError(f"H must have shape spec.shape {spec.shape}, got {H.shape}")
-    g = np.zeros((3, *spec.shape), dtype=np.float32)
+    g = _output(out, (3, *spec.shape))
+    if backend == "numba":
+        _kernels.gradient_kernel(H.reshape(-1), g.reshape(-1), *spec.shape, bool(spec.theta_wraps))
+        return g
+    g[...] = 0.0
     np.subtract(H[1:], H[:-1], out=g[0, 1:])
     np.subtract(H[:, 1:], H[:, :-1], out=g[1, :, 1:])
     if spec.theta_wraps:
@@ -488,7 +494,11 @@ def information_gain(new: NDArray, old: NDArray, *, tol: float = STATE_CHANGE_TO
     if backend == "numpy":
         total, count = _gain_numpy(new, old, tol)
     else:
-        total, count = _kernels.gain_kernel(new.reshape(-1), old.reshape(-1), new[0, 0].size, np.float32(tol))
+        # The one-pass kernel with a scratch entropy: one compiled kernel for both uses,
+        # so the loop's gain equals this function's exactly.
+        n_cells = new[0, 0].size
+        total, count = _kernels.entropy_gain_kernel(new.reshape(-1), old.reshape(-1),
+                                                    np.empty(n_cells, dtype=np.float32), n_cells, np.float32(tol))
     return (float(total) / count if count else 0.0), int(count)
 
 

@@ -186,6 +186,7 @@ class PerceptionLoop:
         self.t0: float | None = None
         self._reachable = reachable_columns(spec, self.exploration)
         self._H = np.empty(spec.shape, dtype=np.float32)
+        self._grad = np.empty((3, *spec.shape), dtype=np.float32)
 
     # ------------------------------------------------------------------ helpers
     def _due(self, name: str, source: Any, t_k: float, enabled: bool) -> tuple[list[Any], int]:
@@ -283,7 +284,7 @@ class PerceptionLoop:
         target = None
         c8 = c7
         if cfg.gaze != "fixed":
-            grad = bof.entropy_gradient(H, self.spec)
+            grad = bof.entropy_gradient(H, self.spec, out=self._grad)
             c8 = time.perf_counter()
             target = choose_gaze(
                 grad, self.spec, heading=(pose.pan, pose.tilt), config=self.exploration, reachable=self._reachable,
