@@ -6,17 +6,20 @@ The loop runs on the paper grid (10 x 360 x 90) with a fake clock, a head that m
 once, and sources that hand over ready-made likelihoods (a 60 x 46 deg stereo field of view
 and one auditory column per step, plus an auditory direction of interest), so the sensor
 front ends cost nothing and what is timed is the loop itself: polling and buffering,
-predict + update (fused), the exploration span, the entropy (eq. 12) and the information
-gain (one pass), the entropy's gradient (eq. 13), the gaze policy and arbitration.
+predict + update with the entropy (eq. 12) and the information gain (one fused pass), the
+exploration span, the entropy's gradient (eq. 13), the gaze policy and arbitration.
 
 Printed: the median milliseconds per stage and per step (overhead = everything but the
-front ends), the rate in steps per second, and two baselines measured in the same run:
+front ends), the rate in steps per second, each with warm caches and with the caches
+flushed between steps ("cold", as in the closed loop, where rendering and stereo matching
+run between map steps), and baselines measured in the same run:
 
-- ``bare core``: the same computations called directly (``BVM.step``,
-  ``BVM.entropy_and_information_gain``, ``entropy_gradient``, ``choose_gaze``) without the
-  loop, so ``loop / bare`` is the loop's bookkeeping cost;
-- ``separate H and KL``: the same, with the entropy and the information gain as two
-  passes (``bvm.filter.entropy``, ``BVM.information_gain``), i.e. what the fusion saves;
+- ``bare core``: the same computations called directly (``BVM.step`` with the entropy and
+  gain, ``entropy_gradient``, ``choose_gaze``) without the loop, so ``loop / bare`` is the
+  loop's bookkeeping cost;
+- ``metrics as 2nd pass``: the same, with the entropy and the information gain from a
+  second pass over both states (``BVM.entropy_and_information_gain``), i.e. what
+  computing them inside the filter's pass saves;
 - ``numpy reference``: those computations on the NumPy reference paths of ``bvm.filter``
   (``backend="numpy"``), i.e. the speed-up of the Numba kernels the loop uses;
 - ``state copy``: one ``np.copyto`` of the filter state (112 B per cell moved), a memory
@@ -56,6 +59,24 @@ RATE_HZ = 10.0
 TARGET_MS = 10.0
 FOV_DEG = (60.0, 46.0)      # stereo field of view, azimuth x elevation
 SEED = 20130201
+
+
+# Cache flush between steps, standing in for the rendering and stereo matching that run
+# between map steps in the closed loop (the paper grid's three states, 54 MB, fit in this
+# machine's large L3 cache when nothing else runs).
+FLUSH_BYTES = 512 * 2**20
+
+
+class _FlushingClock(FakeClock):
+    """A fake clock whose ``sleep`` (between steps, untimed) streams through a large buffer."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._junk = np.ones(FLUSH_BYTES // 4, dtype=np.float32)
+
+    def sleep(self, seconds: float) -> None:
+        self._junk += 1.0
+        super().sleep(seconds)
 
 
 class _Head:
@@ -98,9 +119,9 @@ def _schedules(spec: GridSpec, n: int, rng: np.random.Generator):
     return vis, aud
 
 
-def _bench_loop(spec: GridSpec) -> dict[str, float]:
+def _bench_loop(spec: GridSpec, *, cold: bool = False) -> dict[str, float]:
     rng = np.random.default_rng(SEED)
-    clock = FakeClock()
+    clock = _FlushingClock() if cold else FakeClock()
     vis, aud = _schedules(spec, N_WARMUP + N_STEPS, rng)
     loop = PerceptionLoop(
         spec, config=LoopConfig(rate_hz=RATE_HZ, egomotion=False), map=BVM(spec),
@@ -118,8 +139,8 @@ def _bench_loop(spec: GridSpec) -> dict[str, float]:
 def _bench_direct(spec: GridSpec, variant: str, repeats: int) -> float:
     """Median seconds of step + entropy + information gain + gradient + policy, called directly.
 
-    ``variant``: ``"fused"`` (one pass for entropy and gain, as the loop does), ``"separate"``
-    (one pass each, :func:`bvm.filter.entropy` then :func:`bvm.filter.information_gain`),
+    ``variant``: ``"fused"`` (entropy and gain from the filter's own pass, as the loop does),
+    ``"separate"`` (a second pass over both states, ``BVM.entropy_and_information_gain``),
     or ``"numpy"`` (the NumPy reference paths).
     """
     rng = np.random.default_rng(SEED)
@@ -127,16 +148,15 @@ def _bench_direct(spec: GridSpec, variant: str, repeats: int) -> float:
     liks = [_vision_likelihood(spec, rng, 0.0), np.ones((2, *spec.shape), np.float32)]
     bvm = BVM(spec)
     state = np.array(bvm.state)
+    H = np.empty(spec.shape, dtype=np.float32)
     times = []
     for r in range(repeats + 1):
         t0 = time.perf_counter()
         if variant == "fused":
-            bvm.step(*liks)
-            H, _gain, _n = bvm.entropy_and_information_gain()
+            bvm.step(*liks, information_gain=True, entropy_out=H)
         elif variant == "separate":
             bvm.step(*liks)
-            H = bof.entropy(bvm.state)
-            bvm.information_gain()
+            bvm.entropy_and_information_gain(out=H)
         else:
             new = bof.step(state, spec, *liks, config=bvm.config, backend="numpy")
             H, _gain, _n = bof.entropy_and_information_gain(new, state, backend="numpy")
@@ -165,22 +185,27 @@ def main() -> None:
     print(f"bench_loop: paper grid {spec.shape} = {spec.n_cells:,} cells, {N_STEPS} steps"
           f"{' (quick)' if QUICK else ''}; median ms")
     loop = _bench_loop(spec)
+    cold = _bench_loop(spec, cold=True)
     bare = _bench_direct(spec, "fused", N_STEPS)
     separate = _bench_direct(spec, "separate", N_STEPS)
     ref = _bench_direct(spec, "numpy", NUMPY_REPEATS)
     copy = _bench_copy(spec, N_STEPS)
-    print(f"{'stage':<18}{'ms':>9}")
+    print(f"{'stage':<18}{'warm':>9}{'cold':>9}")
     for s in STAGES:
         note = "  (sensor front end, excluded)" if s in ("vision", "audition") else ""
-        print(f"{s:<18}{1e3 * loop[s]:9.3f}{note}")
-    print("-" * 27)
-    print(f"{'loop overhead':<18}{1e3 * loop['overhead']:9.3f}   target <= {TARGET_MS:g} ms: "
-          f"{'met' if 1e3 * loop['overhead'] <= TARGET_MS else 'NOT met'}")
-    print(f"{'loop total':<18}{1e3 * loop['total']:9.3f}   -> {1.0 / loop['total']:.0f} steps/s possible")
+        print(f"{s:<18}{1e3 * loop[s]:9.3f}{1e3 * cold[s]:9.3f}{note}")
+    print("-" * 36)
+    for name, key in (("loop overhead", "overhead"), ("loop total", "total")):
+        print(f"{name:<18}{1e3 * loop[key]:9.3f}{1e3 * cold[key]:9.3f}")
+    for label, res in (("warm", loop), ("cold", cold)):
+        ms = 1e3 * res["overhead"]
+        print(f"{label}: overhead {ms:.2f} ms, target <= {TARGET_MS:g} ms: {'met' if ms <= TARGET_MS else 'NOT met'}"
+              f" -> {1.0 / res['total']:.0f} steps/s possible")
+    print(f"(cold: {FLUSH_BYTES >> 20} MiB streamed between steps, as rendering and matching do in the closed loop)")
     print()
     print(f"{'variant':<34}{'ms/step':>9}{'steps/s':>9}{'ratio':>9}")
-    rows = (("loop (overhead)", loop["overhead"]), ("bare core, Numba (baseline)", bare),
-            ("bare core, separate H and KL", separate), ("numpy reference paths", ref),
+    rows = (("loop (overhead, warm)", loop["overhead"]), ("bare core, Numba (baseline)", bare),
+            ("bare core, metrics as 2nd pass", separate), ("numpy reference paths", ref),
             ("state copy (memory floor)", copy))
     for name, sec in rows:
         print(f"{name:<34}{1e3 * sec:9.2f}{1.0 / sec:9.1f}{sec / bare:9.2f}")

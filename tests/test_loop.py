@@ -120,9 +120,10 @@ def test_loop_reproduces_manual_pipeline() -> None:
         # The loop's fused BVM.step equals predict() + update() up to float32 rounding.
         np.testing.assert_allclose(states[k], bvm.state, rtol=2e-5, atol=1e-7, err_msg=f"step {k}")
         assert d.t == pytest.approx(t_k) and d.started == pytest.approx(t_k)
-        # The gain the loop reports is the metric applied to its own states (no hidden state) ...
+        # The gain the loop reports is the metric applied to its own states (no hidden state;
+        # the loop's comes from the filter's pass, hence float32 rounding) ...
         loop_old = states[k - 1] if k else old
-        assert d.information_gain == pytest.approx(information_gain(states[k], loop_old), rel=1e-6)
+        assert d.information_gain == pytest.approx(information_gain(states[k], loop_old), rel=1e-5)
         # ... and matches the by-hand pipeline's, up to float32 rounding deciding which cells
         # count as changed (fused step vs. predict + update).
         assert d.information_gain == pytest.approx(gain, rel=1e-2)

@@ -51,6 +51,40 @@ def test_step_and_predict_update_agree_with_reference():
     assert fused.entropy_gradient().shape == (3, *SPEC.shape)
 
 
+@pytest.mark.parametrize("config", [CFG, FilterConfig(eps=0.03, eps_v=0.1, outside_prior=0.6, prediction="joint",
+                                                   decay=0.02)], ids=["marginal", "joint"])
+@pytest.mark.parametrize("spec", [SPEC, PARTIAL], ids=["full", "partial"])
+def test_one_pass_metrics_equal_the_functional_core(config, spec):
+    """step/predict with entropy_out: same state as without, and the entropy and gain that
+    bvm.filter computes from the two states afterwards (pure core vs. the stateful class)."""
+    rng = np.random.default_rng(13)
+    s0 = random_state(rng, spec.shape)
+    with_metrics = BVM(spec, config=config, state=s0)
+    H = np.full(spec.shape, np.nan, np.float32)
+    for k in range(4):
+        before = np.array(with_metrics.state)
+        plain = BVM(spec, config=config, state=before)  # each step from the same state: no drift of ulps
+        if k == 2:  # a prediction alone
+            diag = with_metrics.predict(entropy_out=H)
+            plain.predict()
+            assert diag.n_likelihoods == 0
+        else:
+            lik = random_likelihood(rng, spec.shape)
+            diag = with_metrics.step(lik, entropy_out=H)
+            plain.step(lik)
+        np.testing.assert_allclose(with_metrics.state, plain.state, rtol=1e-6, atol=1e-9)  # ulps: codegen
+        H_ref, gain_ref, count_ref = bof.entropy_and_information_gain(with_metrics.state, before, backend="numpy")
+        np.testing.assert_allclose(H, H_ref, atol=2e-6, rtol=0)
+        assert diag.n_changed_cells == count_ref > 0
+        assert diag.information_gain == pytest.approx(gain_ref, rel=1e-5)
+    # information_gain=True alone uses a scratch entropy; without either, nothing is computed.
+    diag = with_metrics.step(lik, information_gain=True)
+    assert diag.information_gain > 0 and diag.n_changed_cells > 0
+    assert with_metrics.predict().information_gain is None
+    with pytest.raises(ValueError, match="C-contiguous float32"):
+        with_metrics.step(lik, entropy_out=np.empty(spec.shape))
+
+
 def test_constructor_defaults_overrides_and_readonly_state():
     bvm = BVM(SPEC)
     assert bvm.config == FilterConfig()

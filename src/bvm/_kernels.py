@@ -24,8 +24,7 @@ from numba import njit, prange, types
 from numba.extending import intrinsic
 
 __all__ = [
-    "predict_kernel",
-    "step_kernel",
+    "sweep_kernel",
     "update_kernel",
     "check_likelihood_kernel",
     "entropy_kernel",
@@ -164,12 +163,15 @@ def _alpha(src, N, v, a, m, eps, eps_v, outside, joint):
 
 
 @njit(inline="always", **_KERNEL_OPTS)
-def _cell(src, dst, lik, N, n, o1, m1, o2, m2, o3, m3, o4, m4, o5, m5, o6, m6,
-          eps, eps_v, outside, decay, prior1, floor, joint, fused):
+def _cell(src, dst, lik, H, N, n, o1, m1, o2, m2, o3, m3, o4, m4, o5, m5, o6, m6,
+          eps, eps_v, outside, decay, prior1, floor, tol, joint, fused, metrics):
     """Predict (eq. 5, then decay) and, if ``fused``, update (eqs. 6-8) cell ``n``.
 
     ``o<k>`` is the flat index offset of the antecedent ``a_k = c - v_k`` of velocity
     hypothesis ``k`` and ``m<k>`` (1 inside, 0 outside) its mask; ``o0 = 0`` (still).
+    With ``metrics``, also writes the new state's entropy (eq. 12) to ``H[n]`` and returns
+    ``(KL(new || old) if the cell changed else 0, 1 if it changed else 0)``, where it
+    changed if one of its 14 probabilities moved by more than ``tol``; else ``(0, 0)``.
     """
     b0, c0 = _alpha(src, N, 0, n, _ONE, eps, eps_v, outside, joint)
     b1, c1 = _alpha(src, N, 1, n + o1, m1, eps, eps_v, outside, joint)
@@ -201,27 +203,80 @@ def _cell(src, dst, lik, N, n, o1, m1, o2, m2, o3, m3, o4, m4, o5, m5, o6, m6,
     h1 = l1 * g
     e0 = l0 * d0
     e1 = l1 * d1
-    dst[_U(n)] = b0 * h0 + e0
-    dst[_U(N + n)] = b1 * h0 + e0
-    dst[_U(2 * N + n)] = b2 * h0 + e0
-    dst[_U(3 * N + n)] = b3 * h0 + e0
-    dst[_U(4 * N + n)] = b4 * h0 + e0
-    dst[_U(5 * N + n)] = b5 * h0 + e0
-    dst[_U(6 * N + n)] = b6 * h0 + e0
-    dst[_U(7 * N + n)] = c0 * h1 + e1
-    dst[_U(8 * N + n)] = c1 * h1 + e1
-    dst[_U(9 * N + n)] = c2 * h1 + e1
-    dst[_U(10 * N + n)] = c3 * h1 + e1
-    dst[_U(11 * N + n)] = c4 * h1 + e1
-    dst[_U(12 * N + n)] = c5 * h1 + e1
-    dst[_U(13 * N + n)] = c6 * h1 + e1
+    y0 = b0 * h0 + e0
+    y1 = b1 * h0 + e0
+    y2 = b2 * h0 + e0
+    y3 = b3 * h0 + e0
+    y4 = b4 * h0 + e0
+    y5 = b5 * h0 + e0
+    y6 = b6 * h0 + e0
+    y7 = c0 * h1 + e1
+    y8 = c1 * h1 + e1
+    y9 = c2 * h1 + e1
+    y10 = c3 * h1 + e1
+    y11 = c4 * h1 + e1
+    y12 = c5 * h1 + e1
+    y13 = c6 * h1 + e1
+    dst[_U(n)] = y0
+    dst[_U(N + n)] = y1
+    dst[_U(2 * N + n)] = y2
+    dst[_U(3 * N + n)] = y3
+    dst[_U(4 * N + n)] = y4
+    dst[_U(5 * N + n)] = y5
+    dst[_U(6 * N + n)] = y6
+    dst[_U(7 * N + n)] = y7
+    dst[_U(8 * N + n)] = y8
+    dst[_U(9 * N + n)] = y9
+    dst[_U(10 * N + n)] = y10
+    dst[_U(11 * N + n)] = y11
+    dst[_U(12 * N + n)] = y12
+    dst[_U(13 * N + n)] = y13
+    if not metrics:
+        return _ZERO, _ZERO
+    t = (_ZERO, _ZERO, _ZERO)
+    t = _metric_terms(t, y0, src[_U(n)])
+    t = _metric_terms(t, y1, src[_U(N + n)])
+    t = _metric_terms(t, y2, src[_U(2 * N + n)])
+    t = _metric_terms(t, y3, src[_U(3 * N + n)])
+    t = _metric_terms(t, y4, src[_U(4 * N + n)])
+    t = _metric_terms(t, y5, src[_U(5 * N + n)])
+    t = _metric_terms(t, y6, src[_U(6 * N + n)])
+    t = _metric_terms(t, y7, src[_U(7 * N + n)])
+    t = _metric_terms(t, y8, src[_U(8 * N + n)])
+    t = _metric_terms(t, y9, src[_U(9 * N + n)])
+    t = _metric_terms(t, y10, src[_U(10 * N + n)])
+    t = _metric_terms(t, y11, src[_U(11 * N + n)])
+    t = _metric_terms(t, y12, src[_U(12 * N + n)])
+    t = _metric_terms(t, y13, src[_U(13 * N + n)])
+    H[_U(n)] = t[0]
+    changed = _ONE if t[2] > tol else _ZERO
+    return (t[1] if t[1] > _ZERO else _ZERO) * changed, changed
+
+
+@njit(**_KERNEL_OPTS)
+def _metric_terms(t, p, q):
+    """Adds state ``p`` (new) against ``q`` (old) to ``t = (H, KL, max |p - q|)``: eq. (12)'s
+    ``-p log p``, the divergence's ``p (log p - log q)`` (exponent parts cancelled first,
+    see :func:`_log_parts`) and the change. Not inlined by Numba (LLVM inlines it): 28
+    logarithms inlined in Numba's IR would take minutes to compile."""
+    ep, fp = _log_parts(p)
+    eq, fq = _log_parts(q)
+    a = abs(p - q)
+    return (t[0] - p * (fp + _LN2_HI * ep), t[1] + p * ((fp - fq) + _LN2_HI * (ep - eq)),
+            a if a > t[2] else t[2])
 
 
 @njit(inline="always", **_KERNEL_OPTS)
-def _sweep(src, dst, lik, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor, joint, fused):
+def _sweep(src, dst, lik, H, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor, tol,
+           joint, fused, metrics):
+    """One pass over the grid; returns ``(sum of KL over the changed cells, their count)``
+    when ``metrics`` (see :func:`_cell`), else ``(0, 0)``."""
     N = R * T * P
     TP = T * P
-    for row in prange(R * T):
+    n_rows = R * T
+    row_kl = np.zeros(n_rows if metrics else 1, dtype=np.float64)
+    row_n = np.zeros(n_rows if metrics else 1, dtype=np.float64)
+    for row in prange(n_rows):
         i = row // T
         j = row - i * T
         base = row * P
@@ -251,36 +306,40 @@ def _sweep(src, dst, lik, R, T, P, wraps, eps, eps_v, outside, decay, prior1, fl
             m4 = _ZERO
         # +phi (v5): antecedent k - 1; -phi (v6): k + 1; peel the two boundary cells.
         if P == 1:
-            _cell(src, dst, lik, N, base, o1, m1, o2, m2, o3, m3, o4, m4, 0, _ZERO, 0, _ZERO,
-                  eps, eps_v, outside, decay, prior1, floor, joint, fused)
-            continue
-        _cell(src, dst, lik, N, base, o1, m1, o2, m2, o3, m3, o4, m4, 0, _ZERO, 1, _ONE,
-              eps, eps_v, outside, decay, prior1, floor, joint, fused)
-        for k in range(1, P - 1):
-            _cell(src, dst, lik, N, base + k, o1, m1, o2, m2, o3, m3, o4, m4, -1, _ONE, 1, _ONE,
-                  eps, eps_v, outside, decay, prior1, floor, joint, fused)
-        _cell(src, dst, lik, N, base + P - 1, o1, m1, o2, m2, o3, m3, o4, m4, -1, _ONE, 0, _ZERO,
-              eps, eps_v, outside, decay, prior1, floor, joint, fused)
+            kl, ch = _cell(src, dst, lik, H, N, base, o1, m1, o2, m2, o3, m3, o4, m4, 0, _ZERO, 0, _ZERO,
+                           eps, eps_v, outside, decay, prior1, floor, tol, joint, fused, metrics)
+        else:
+            kl, ch = _cell(src, dst, lik, H, N, base, o1, m1, o2, m2, o3, m3, o4, m4, 0, _ZERO, 1, _ONE,
+                           eps, eps_v, outside, decay, prior1, floor, tol, joint, fused, metrics)
+            for k in range(1, P - 1):
+                a, b = _cell(src, dst, lik, H, N, base + k, o1, m1, o2, m2, o3, m3, o4, m4, -1, _ONE, 1, _ONE,
+                             eps, eps_v, outside, decay, prior1, floor, tol, joint, fused, metrics)
+                kl += a
+                ch += b
+            a, b = _cell(src, dst, lik, H, N, base + P - 1, o1, m1, o2, m2, o3, m3, o4, m4, -1, _ONE, 0, _ZERO,
+                         eps, eps_v, outside, decay, prior1, floor, tol, joint, fused, metrics)
+            kl += a
+            ch += b
+        if metrics:
+            row_kl[row] = kl
+            row_n[row] = ch
+    return row_kl.sum(), int(row_n.sum())
 
 
-@njit(parallel=True, **_KERNEL_OPTS)
-def _predict_marginal(src, dst, R, T, P, wraps, eps, eps_v, outside, decay, prior1):
-    _sweep(src, dst, src, R, T, P, wraps, eps, eps_v, outside, decay, prior1, _ONE, False, False)
+def _make_sweep(joint: bool, fused: bool, metrics: bool):
+    """The compiled pass for one combination of the options (compile-time constants)."""
+
+    @njit(parallel=True, **_KERNEL_OPTS)
+    def kernel(src, dst, lik, H, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor, tol):
+        return _sweep(src, dst, lik, H, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor, tol,
+                      joint, fused, metrics)
+
+    return kernel
 
 
-@njit(parallel=True, **_KERNEL_OPTS)
-def _predict_joint(src, dst, R, T, P, wraps, eps, eps_v, outside, decay, prior1):
-    _sweep(src, dst, src, R, T, P, wraps, eps, eps_v, outside, decay, prior1, _ONE, True, False)
-
-
-@njit(parallel=True, **_KERNEL_OPTS)
-def _step_marginal(src, dst, lik, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor):
-    _sweep(src, dst, lik, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor, False, True)
-
-
-@njit(parallel=True, **_KERNEL_OPTS)
-def _step_joint(src, dst, lik, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor):
-    _sweep(src, dst, lik, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor, True, True)
+# (joint prediction, fused update, metrics) -> kernel; each compiles on first use.
+_SWEEPS = {(j, f, m): _make_sweep(j, f, m) for j in (False, True) for f in (False, True) for m in (False, True)}
+_NO_H = np.zeros(1, dtype=np.float32)
 
 
 def _params(config):
@@ -290,18 +349,19 @@ def _params(config):
     )
 
 
-def predict_kernel(src, dst, shape, wraps, config):
-    """Eq. (5) + decay from flat ``src`` into flat ``dst`` (distinct arrays)."""
-    R, T, P = shape
-    fn = _predict_joint if config.prediction == "joint" else _predict_marginal
-    fn(src, dst, R, T, P, bool(wraps), *_params(config))
+def sweep_kernel(src, dst, lik, shape, wraps, config, *, H=None, tol=0.0):
+    """Predict (eq. 5, decay) from flat ``src`` into flat ``dst`` (distinct arrays), and:
 
-
-def step_kernel(src, dst, lik, shape, wraps, config):
-    """Fused predict (eq. 5, decay) + update (eqs. 6-8): one pass from ``src`` to ``dst``."""
+    - with ``lik`` (flat ``(2, N)``), update (eqs. 6-8) in the same pass; ``None``: predict only;
+    - with ``H`` (flat ``N``), also write the new state's entropy (eq. 12) into ``H`` and
+      return ``(sum of KL(dst || src) over the changed cells, their count)``, a cell having
+      changed when one of its 14 probabilities moved by more than ``tol``; else ``(0.0, 0)``.
+    """
     R, T, P = shape
-    fn = _step_joint if config.prediction == "joint" else _step_marginal
-    fn(src, dst, lik, R, T, P, bool(wraps), *_params(config), _F(config.likelihood_ratio_floor))
+    fn = _SWEEPS[(config.prediction == "joint", lik is not None, H is not None)]
+    total, count = fn(src, dst, src if lik is None else lik, _NO_H if H is None else H, R, T, P, bool(wraps),
+                      *_params(config), _F(config.likelihood_ratio_floor), _F(tol))
+    return float(total), int(count)
 
 
 # ------------------------------------------------------------------------------ update

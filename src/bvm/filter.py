@@ -362,7 +362,7 @@ def predict(state: NDArray, spec: GridSpec, config: FilterConfig | None = None, 
     if backend == "numpy":
         out[...] = _predict_numpy(state, spec, config)
     else:
-        _kernels.predict_kernel(state.reshape(-1), out.reshape(-1), spec.shape, spec.theta_wraps, config)
+        _kernels.sweep_kernel(state.reshape(-1), out.reshape(-1), None, spec.shape, spec.theta_wraps, config)
     return out
 
 
@@ -399,7 +399,7 @@ def step(state: NDArray, spec: GridSpec, *likelihoods: NDArray, config: FilterCo
     if backend == "numpy":
         out[...] = _update_numpy(_predict_numpy(state, spec, config), lik, config.likelihood_ratio_floor)
     else:
-        _kernels.step_kernel(state.reshape(-1), out.reshape(-1), lik.reshape(-1), spec.shape,
+        _kernels.sweep_kernel(state.reshape(-1), out.reshape(-1), lik.reshape(-1), spec.shape,
                              spec.theta_wraps, config)
     return out
 

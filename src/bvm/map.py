@@ -43,7 +43,7 @@ class UpdateDiagnostics:
     Attributes
     ----------
     n_likelihoods : int
-        Number of likelihood arrays multiplied in (sensors).
+        Number of likelihood arrays multiplied in (sensors); 0 for a prediction alone.
     n_informative_cells : int
         Cells whose combined likelihood pair is not uniform (``L[0] != L[1]``).
     information_gain : float or None
@@ -96,6 +96,7 @@ class BVM:
         self._back = self._front.copy()
         # Target of update(): the back buffer holds the state before the last predict.
         self._scratch = np.empty_like(self._front)
+        self._H: NDArray[np.float32] | None = None  # entropy scratch of the one-pass metrics
         # Sub-cell egomotion not yet applied, in cells (azimuth, elevation).
         self._remainder = [0.0, 0.0]
 
@@ -134,11 +135,35 @@ class BVM:
     def _swap(self) -> None:
         self._front, self._back = self._back, self._front
 
-    def predict(self) -> None:
-        """Prediction step, eq. (5) (plus decay); the previous state is kept for the gain."""
-        _kernels.predict_kernel(self._front.reshape(-1), self._back.reshape(-1), self._spec.shape,
-                                self._spec.theta_wraps, self._config)
+    def _sweep(self, lik: NDArray | None, want_gain: bool, entropy_out: NDArray | None) -> tuple[float, int] | None:
+        """Prediction (+ update with ``lik``) from the front into the back buffer, then swap;
+        with metrics requested, the entropy and the gain come from the same pass."""
+        H = None
+        if want_gain or entropy_out is not None:
+            H = self._entropy_buffer() if entropy_out is None else bof._output(entropy_out, self._spec.shape)
+        total, count = _kernels.sweep_kernel(
+            self._front.reshape(-1), self._back.reshape(-1), None if lik is None else lik.reshape(-1),
+            self._spec.shape, self._spec.theta_wraps, self._config,
+            H=None if H is None else H.reshape(-1), tol=STATE_CHANGE_TOL,
+        )
         self._swap()
+        return None if H is None else ((total / count if count else 0.0), count)
+
+    def _entropy_buffer(self) -> NDArray[np.float32]:
+        if self._H is None:
+            self._H = np.empty(self._spec.shape, dtype=np.float32)
+        return self._H
+
+    def predict(self, *, information_gain: bool = False, entropy_out: NDArray | None = None) -> UpdateDiagnostics:
+        """Prediction step, eq. (5) (plus decay); the previous state is kept for the gain.
+
+        ``information_gain=True`` or an ``entropy_out`` array (C-contiguous float32,
+        ``spec.shape``) also computes, in the same pass, the information gain (see
+        :meth:`information_gain`) and the new state's entropy (eq. 12, into ``entropy_out``).
+        """
+        t0 = time.perf_counter()
+        metrics = self._sweep(None, information_gain, entropy_out)
+        return self._diagnostics(0, 0, metrics, False, t0)
 
     def update(self, *likelihoods: NDArray, information_gain: bool = False) -> UpdateDiagnostics:
         """Estimation step, eqs. (6)-(8), with one or more ``(2, *spec.shape)`` likelihoods.
@@ -151,19 +176,25 @@ class BVM:
         _kernels.update_kernel(self._front.reshape(-1), self._scratch.reshape(-1), lik.reshape(-1),
                                lik[0].size, np.float32(self._config.likelihood_ratio_floor))
         self._front, self._scratch = self._scratch, self._front
-        return self._diagnostics(len(likelihoods), n_informative, information_gain, t0)
+        return self._diagnostics(len(likelihoods), n_informative, None, information_gain, t0)
 
-    def step(self, *likelihoods: NDArray, information_gain: bool = False) -> UpdateDiagnostics:
-        """Predict then update in one fused pass (same result as ``predict(); update(...)``)."""
+    def step(self, *likelihoods: NDArray, information_gain: bool = False,
+             entropy_out: NDArray | None = None) -> UpdateDiagnostics:
+        """Predict then update in one fused pass (same result as ``predict(); update(...)``).
+
+        ``information_gain`` / ``entropy_out``: as for :meth:`predict`, in the same pass
+        (what the perception loop uses: the state is read once per step).
+        """
         t0 = time.perf_counter()
         lik, n_informative = bof.prepare_likelihood(likelihoods, self._spec.shape)
-        _kernels.step_kernel(self._front.reshape(-1), self._back.reshape(-1), lik.reshape(-1),
-                             self._spec.shape, self._spec.theta_wraps, self._config)
-        self._swap()
-        return self._diagnostics(len(likelihoods), n_informative, information_gain, t0)
+        metrics = self._sweep(lik, information_gain, entropy_out)
+        return self._diagnostics(len(likelihoods), n_informative, metrics, False, t0)
 
-    def _diagnostics(self, n_lik: int, n_informative: int, want_gain: bool, t0: float) -> UpdateDiagnostics:
-        gain, n_changed = self.information_gain() if want_gain else (None, None)
+    def _diagnostics(self, n_lik: int, n_informative: int, metrics: tuple[float, int] | None,
+                     want_gain: bool, t0: float) -> UpdateDiagnostics:
+        if metrics is None and want_gain:
+            metrics = self.information_gain()
+        gain, n_changed = (None, None) if metrics is None else metrics
         return UpdateDiagnostics(n_likelihoods=n_lik, n_informative_cells=n_informative,
                                  information_gain=gain, n_changed_cells=n_changed,
                                  seconds=time.perf_counter() - t0)

@@ -253,8 +253,7 @@ def _summarise(cfg: ExperimentConfig, diags: tuple[StepDiagnostics, ...], in_vie
             "rate_map_only_hz": n / max(1e-12, loop_s - sum(d.timings.vision + d.timings.audition for d in diags)),
             "front_end_mean_ms": times.mean_ms(),
             "loop_stage_mean_ms": {s: 1e3 * sum(getattr(d.timings, s) for d in diags) / n
-                                   for s in ("vision", "audition", "filter", "metrics", "gradient", "policy",
-                                             "span", "rotate")},
+                                   for s in ("vision", "audition", "filter", "gradient", "policy", "span", "rotate")},
             "sensing_s": sensing_s,
             "front_end_matching_s": matching_s,
         },

@@ -10,7 +10,7 @@ __all__ = ["StageTimings", "StepDiagnostics", "RunResult", "STAGES"]
 #: The stages of one step, in execution order (see :class:`bvm.loop.PerceptionLoop`).
 STAGES = (
     "poll", "rotate", "vision", "audition", "filter",
-    "span", "metrics", "gradient", "policy", "command",
+    "span", "gradient", "policy", "command",
 )
 
 
@@ -19,8 +19,8 @@ class StageTimings:
     """Compute time of each stage of one step, seconds (``time.perf_counter``, not the loop clock).
 
     ``vision`` and ``audition`` are the sensor front ends (likelihood computation);
-    ``filter`` is prediction + update; ``metrics`` the entropy (eq. 12) and the information
-    gain, computed together in one pass. The loop's own overhead is :attr:`overhead_s`
+    ``filter`` is prediction + update, with the entropy (eq. 12) and the information gain
+    computed in the same pass. The loop's own overhead is :attr:`overhead_s`
     (everything but the front ends).
     """
 
@@ -30,7 +30,6 @@ class StageTimings:
     audition: float = 0.0
     filter: float = 0.0
     span: float = 0.0
-    metrics: float = 0.0
     gradient: float = 0.0
     policy: float = 0.0
     command: float = 0.0

@@ -18,17 +18,16 @@ time of the first step), in this order:
 4. *filter*: prediction (eq. 5) then update with the product of the likelihoods (eqs.
    6-8), vision readings first, then audition, each in time order: ``BVM.step(*L)`` (one
    fused pass, the same as ``predict(); update(*L)``), or ``BVM.predict()`` alone when
-   nothing is due.
+   nothing is due. The same pass gives the new state's entropy (eq. 12) and the
+   information gain: the mean KL divergence over the changed cells between the new state
+   and the state before the prediction (after the rotation, which relabels cells and adds
+   no information), as :func:`bvm.exploration.information_gain`. One pass matters: the
+   two states (36 MB on the paper grid) are read from memory once, not twice.
 5. *span*: :class:`bvm.exploration.ExplorationSpan` marks the directions the likelihoods inform.
-6. *metrics*: ``BVM.entropy_and_information_gain()``, one pass over two states: the
-   entropy (eq. 12) of the new state, and the information gain, the mean KL divergence
-   over the changed cells between the new state and the state before the prediction
-   (after the rotation, which relabels cells and adds no information), as
-   :func:`bvm.exploration.information_gain`.
-7. *gradient*, *policy*: eq. 13 (``bvm.filter``) and :func:`bvm.exploration.choose_gaze`
+6. *gradient*, *policy*: eq. 13 (``bvm.filter``) and :func:`bvm.exploration.choose_gaze`
    from the head pose at the step, then :func:`bvm.loop.attention.arbitrate` with the
    auditory interest.
-8. *command*: ``Head.command(pan, tilt)``.
+7. *command*: ``Head.command(pan, tilt)``.
 
 :meth:`PerceptionLoop.run` sleeps until each step's due time, so steps are evenly spaced
 whatever the sensors do; a step that starts late (the previous one overran) runs at once
@@ -83,10 +82,11 @@ __all__ = ["PerceptionLoop", "OccupancyMap"]
 class OccupancyMap(Protocol):
     """What the loop needs of the map (``bvm.map.BVM`` provides it).
 
-    ``step(*likelihoods)`` is ``predict()`` then ``update(*likelihoods)`` (fused);
-    ``entropy_and_information_gain(out=H)`` returns ``(H, mean KL over the changed cells,
-    their count)``: the entropy (eq. 12) of the state now, written into ``H``, and the gain
-    between the state now and the state before the last prediction.
+    ``step(*likelihoods)`` is ``predict()`` then ``update(*likelihoods)`` (fused). Both
+    ``step`` and ``predict`` take ``information_gain=True, entropy_out=H``: they write the
+    new state's entropy (eq. 12) into ``H`` and return diagnostics whose
+    ``information_gain`` is the mean KL over the changed cells between the new state and
+    the state before the prediction.
     """
 
     spec: GridSpec
@@ -94,13 +94,12 @@ class OccupancyMap(Protocol):
     @property
     def state(self) -> NDArray[np.float32]: ...
 
-    def predict(self) -> Any: ...
+    def predict(self, *, information_gain: bool = ..., entropy_out: NDArray[np.float32] | None = ...) -> Any: ...
 
-    def step(self, *likelihoods: NDArray[np.float32]) -> Any: ...
-
-    def entropy_and_information_gain(
-        self, *, out: NDArray[np.float32] | None = None
-    ) -> tuple[NDArray[np.float32], float, int]: ...
+    def step(
+        self, *likelihoods: NDArray[np.float32], information_gain: bool = ...,
+        entropy_out: NDArray[np.float32] | None = ...,
+    ) -> Any: ...
 
     def rotate(self, d_theta: float, d_phi: float) -> Any: ...
 
@@ -263,43 +262,40 @@ class PerceptionLoop:
         c4 = time.perf_counter()
         tm["audition"] = c4 - c3
 
-        # Prediction (eq. 5) and update with the product of the likelihoods (eqs. 6-8), fused.
+        # Prediction (eq. 5) and update with the product of the likelihoods (eqs. 6-8), fused,
+        # with the new state's entropy (eq. 12) and the information gain from the same pass.
         liks = vis_liks + aud_liks
         if liks:
-            self.map.step(*liks)
+            filtered = self.map.step(*liks, information_gain=True, entropy_out=self._H)
         else:
-            self.map.predict()
+            filtered = self.map.predict(information_gain=True, entropy_out=self._H)
         c5 = time.perf_counter()
         tm["filter"] = c5 - c4
 
         span = self.span.observe(*liks)
         c6 = time.perf_counter()
         tm["span"] = c6 - c5
-        # Eq. 12 and the information gain, one pass over the new and the previous state.
-        H, gain, _n_changed = self.map.entropy_and_information_gain(out=self._H)
-        c7 = time.perf_counter()
-        tm["metrics"] = c7 - c6
 
         # Eq. 13 and the gaze policy (skipped when the gaze is fixed).
         target = None
-        c8 = c7
+        c7 = c6
         if cfg.gaze != "fixed":
-            grad = bof.entropy_gradient(H, self.spec, out=self._grad)
-            c8 = time.perf_counter()
+            grad = bof.entropy_gradient(self._H, self.spec, out=self._grad)
+            c7 = time.perf_counter()
             target = choose_gaze(
                 grad, self.spec, heading=(pose.pan, pose.tilt), config=self.exploration, reachable=self._reachable,
                 visited=self.memory.visited(),
             )
-        tm["gradient"] = c8 - c7
+        tm["gradient"] = c7 - c6
         decision, self.memory = arbitrate(
             target, interest, t=t_k, memory=self.memory, config=cfg, exploration=self.exploration,
             heading=(pose.pan, pose.tilt),
         )
-        c10 = time.perf_counter()
-        tm["policy"] = c10 - c8
+        c8 = time.perf_counter()
+        tm["policy"] = c8 - c7
         if self.head is not None and decision.source != "none":
             self.head.command(decision.pan, decision.tilt)
-        tm["command"] = time.perf_counter() - c10
+        tm["command"] = time.perf_counter() - c8
 
         sensors = tuple(n for n, lk in (("vision", vis_liks), ("audition", aud_liks)) if lk)
         if rotation != (0.0, 0.0):
@@ -312,7 +308,7 @@ class PerceptionLoop:
             n_readings=(("vision", len(vis)), ("audition", len(aud)), ("inertial", len(imu))),
             n_stale=(("vision", vis_stale), ("audition", aud_stale), ("inertial", imu_stale)),
             rotation=rotation,
-            information_gain=float(gain),
+            information_gain=float(filtered.information_gain),
             span=span,
             heading=(pose.pan, pose.tilt),
             gaze=(decision.pan, decision.tilt),
