@@ -72,7 +72,8 @@ def test_one_pass_metrics_equal_the_functional_core(config, spec):
             lik = random_likelihood(rng, spec.shape)
             diag = with_metrics.step(lik, entropy_out=H)
             plain.step(lik)
-        np.testing.assert_allclose(with_metrics.state, plain.state, rtol=1e-6, atol=1e-9)  # ulps: codegen
+        # Different code (FMA contraction): a few float32 ulps of the cell's largest terms.
+        np.testing.assert_allclose(with_metrics.state, plain.state, rtol=1e-6, atol=5e-8)
         H_ref, gain_ref, count_ref = bof.entropy_and_information_gain(with_metrics.state, before, backend="numpy")
         np.testing.assert_allclose(H, H_ref, atol=2e-6, rtol=0)
         assert diag.n_changed_cells == count_ref > 0
