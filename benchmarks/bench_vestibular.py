@@ -99,7 +99,7 @@ def _timed_cpu(fn):
 
 def accuracy_table(cfg):
     print("\n## 1. BROAD accuracy (degrees RMS on movement samples; x RT = multiple of real time)\n")
-    print(f"| trial | method | inclination | incr 0.1 s | incr 1 s | incr 1 s p95 | time s | x RT |")
+    print("| trial | method | inclination | incr 0.1 s | incr 1 s | incr 1 s p95 | time s | x RT |")
     print("|---|---|---|---|---|---|---|---|")
     for name in BROAD_TRIALS:
         tr, s = _trial(name)

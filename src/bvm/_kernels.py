@@ -62,6 +62,11 @@ _LN2_HI = _F(0.693359375)
 _LN2_LO = _F(-2.12194440e-4)
 
 _KERNEL_OPTS = dict(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract", "reassoc"})
+# For the entropy and divergence sums: no "reassoc", with which LLVM may rewrite
+# ``kl + p * (lp - lq)`` as ``(kl + p * lp) - p * lq`` (sharing ``p * lp`` with the
+# entropy), a sum that cancels and loses about 1e-5 of the gain. Their accumulators are
+# per cell, so the loops over cells vectorise without reassociation.
+_METRIC_OPTS = dict(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract"})
 
 
 @intrinsic
@@ -253,7 +258,7 @@ def _cell(src, dst, lik, H, N, n, o1, m1, o2, m2, o3, m3, o4, m4, o5, m5, o6, m6
     return (t[1] if t[1] > _ZERO else _ZERO) * changed, changed
 
 
-@njit(**_KERNEL_OPTS)
+@njit(**_KERNEL_OPTS)  # the caller's flags: with others LLVM would not inline it
 def _metric_terms(t, p, q):
     """Adds state ``p`` (new) against ``q`` (old) to ``t = (H, KL, max |p - q|)``: eq. (12)'s
     ``-p log p``, the divergence's ``p (log p - log q)`` (exponent parts cancelled first,
@@ -431,11 +436,6 @@ def check_likelihood_kernel(lik, N):
 # (a per-cell loop over the planes, stride N, does not); three float32 accumulators of
 # this many cells (24 KiB) stay in the L1 cache.
 _METRIC_BLOCK = 2048
-# No "reassoc" here: with it LLVM may rewrite ``kl += p * (lp - lq)`` as
-# ``(kl + p * lp) - p * lq`` (sharing ``p * lp`` with the entropy), an accumulator that
-# cancels and loses about 1e-5 of the gain. The accumulators are per cell, so the loops
-# over cells vectorise without reassociation.
-_METRIC_OPTS = dict(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract"})
 
 
 @njit(inline="always", **_METRIC_OPTS)
@@ -523,7 +523,7 @@ def entropy_gain_kernel(new, old, H, N, tol):
 # ------------------------------------------------------------------- likelihood product
 @njit(parallel=True, cache=True, error_model="numpy")
 def multiply_likelihood_kernel(acc, lik, out, N):
-    """``out = acc * lik`` per cell (eq. 6's product over sensors), each pair rescaled to a
+    """``out = acc * lik`` per cell (eq. 6's product over sensors), the pair rescaled to a
     maximum of 1, in float64 so that a product of two small values cannot underflow to
     (0, 0). Both inputs: validated pairs (finite, >= 0, not both zero); ``out`` may be
     ``acc``.
@@ -542,8 +542,9 @@ def multiply_likelihood_kernel(acc, lik, out, N):
             a1 = np.float64(acc[_U(N + n)])
             x0 = np.float64(lik[_U(n)])
             x1 = np.float64(lik[_U(N + n)])
-            y0 = (a0 / max(a0, a1)) * (x0 / max(x0, x1))
-            y1 = (a1 / max(a0, a1)) * (x1 / max(x0, x1))
+            # Products of two float32 values neither underflow nor overflow in float64.
+            y0 = a0 * x0
+            y1 = a1 * x1
             m = max(y0, y1)
             # Branch-free so that the loop vectorises; a contradicting cell gets (0, 0),
             # which the caller reports.
