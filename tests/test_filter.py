@@ -375,3 +375,31 @@ def test_filter_config_round_trip():
     assert FilterConfig.from_dict(cfg.to_dict()) == cfg
     with pytest.raises(ValueError, match="unknown"):
         FilterConfig.from_dict({"eps": 0.1, "gamma": 1})
+
+
+def test_log_parts_is_the_natural_log_in_two_parts():
+    """The kernels' logarithm against float64 np.log, over the float32 range the state takes."""
+    from numba import njit
+
+    from bvm._kernels import log_parts
+
+    @njit
+    def both(x, e, f):
+        for n in range(x.size):
+            e[n], f[n] = log_parts(x[n])
+
+    rng = np.random.default_rng(21)
+    x = np.concatenate([10.0 ** rng.uniform(-37.0, 0.0, 20000), rng.uniform(0.5, 1.5, 20000),
+                        [1.0, 0.5, 2.0, np.float32(np.sqrt(0.5)), 1e-30]]).astype(np.float32)
+    e, f = np.empty_like(x), np.empty_like(x)
+    both(x, e, f)
+    ref = np.log(x.astype(np.float64))
+    got = e.astype(np.float64) * 0.693359375 + f  # LN2_HI: ln 2 to 9 bits
+    np.testing.assert_allclose(got, ref, rtol=2e-7, atol=2e-7)
+    assert np.all(e == np.round(e)) and np.abs(f).max() <= 0.5 * np.log(2.0) + 0.03
+    # The exponent part is exact: x * 2^3 has e + 3 (and f shifted by 3 LN2_LO only).
+    x8 = (x[:100] * np.float32(8.0)).astype(np.float32)
+    e2, f2 = np.empty_like(x8), np.empty_like(x8)
+    both(x8, e2, f2)
+    np.testing.assert_array_equal(e2, e[:100] + 3)
+    np.testing.assert_allclose(f2 - f[:100], 3 * (np.log(2.0) - 0.693359375), atol=1e-6)

@@ -32,7 +32,7 @@ __all__ = [
     "entropy_gain_kernel",
     "multiply_likelihood_kernel",
     "gradient_kernel",
-    "fast_log",
+    "log_parts",
 ]
 
 _F = np.float32
@@ -97,10 +97,16 @@ def _bits_f32(typingctx, x):
 
 
 @njit(inline="always", **_KERNEL_OPTS)
-def _log_parts(x):
-    """``(e, f)`` with ``log x = e * ln 2 + f`` (``e`` integral, ``|f| <= ln(2) / 2`` about):
-    :func:`fast_log` before its last, largest addition. For two close inputs, the
-    difference of the ``f`` parts keeps float32 accuracy that the full logarithms lose."""
+def log_parts(x):
+    """Natural log of a float32 ``x > 0`` in two parts: ``(e, f)`` with
+    ``log x = e * LN2_HI + f``, ``e`` integral (as float32), ``LN2_HI = 0.693359375``
+    (ln 2 rounded to 9 bits, so that ``e * LN2_HI`` is exact) and ``f`` the rest, within
+    about ``ln(2) / 2 + 0.03``.
+
+    For two close inputs the difference of the ``f`` parts keeps float32 accuracy that
+    the full logarithms, rounded after adding ``e * LN2_HI``, lose. Relative error of the
+    sum about 1e-7 for normal float32 inputs (finite for x = 0).
+    """
     bits = _f32_bits(x)
     e = ((bits >> np.int32(23)) & np.int32(0xFF)) - np.int32(126)
     m = _bits_f32((bits & np.int32(0x007FFFFF)) | np.int32(0x3F000000))  # in [0.5, 1)
@@ -122,13 +128,6 @@ def _log_parts(x):
     y = y + _LN2_LO * fe
     y = y - _HALF * z
     return fe, m + y
-
-
-@njit(inline="always", **_KERNEL_OPTS)
-def fast_log(x):
-    """Natural log of a float32 ``x > 0`` (finite result, about -87.3, for x = 0)."""
-    fe, f = _log_parts(x)
-    return f + _LN2_HI * fe
 
 
 # --------------------------------------------------------------------------- prediction
@@ -262,10 +261,10 @@ def _cell(src, dst, lik, H, N, n, o1, m1, o2, m2, o3, m3, o4, m4, o5, m5, o6, m6
 def _metric_terms(t, p, q):
     """Adds state ``p`` (new) against ``q`` (old) to ``t = (H, KL, max |p - q|)``: eq. (12)'s
     ``-p log p``, the divergence's ``p (log p - log q)`` (exponent parts cancelled first,
-    see :func:`_log_parts`) and the change. Not inlined by Numba (LLVM inlines it): 28
+    see :func:`log_parts`) and the change. Not inlined by Numba (LLVM inlines it): 28
     logarithms inlined in Numba's IR would take minutes to compile."""
-    ep, fp = _log_parts(p)
-    eq, fq = _log_parts(q)
+    ep, fp = log_parts(p)
+    eq, fq = log_parts(q)
     a = abs(p - q)
     return (t[0] - p * (fp + _LN2_HI * ep), t[1] + p * ((fp - fq) + _LN2_HI * (ep - eq)),
             a if a > t[2] else t[2])
@@ -459,13 +458,13 @@ def _metric_block(new, old, H, kl, diff, N, start, w, want_h, want_kl):
         off = s * N
         for n in range(start, stop):
             p = new[_U(off + n)]
-            ep, fp = _log_parts(p)
+            ep, fp = log_parts(p)
             if want_h:
                 H[_U(n)] -= p * (fp + _LN2_HI * ep)
             if want_kl:
                 q = old[_U(off + n)]
-                eq, fq = _log_parts(q)
-                # log p - log q with the exponents' parts cancelled first (see _log_parts).
+                eq, fq = log_parts(q)
+                # log p - log q with the exponents' parts cancelled first (see log_parts).
                 kl[_U(n)] += p * ((fp - fq) + _LN2_HI * (ep - eq))
                 a = abs(p - q)
                 d = diff[_U(n)]
