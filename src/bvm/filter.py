@@ -494,8 +494,8 @@ def information_gain(new: NDArray, old: NDArray, *, tol: float = STATE_CHANGE_TO
     if backend == "numpy":
         total, count = _gain_numpy(new, old, tol)
     else:
-        # The one-pass kernel with a scratch entropy: one compiled kernel for both uses,
-        # so the loop's gain equals this function's exactly.
+        # The one-pass kernel with a scratch entropy: one compiled kernel serves this and
+        # entropy_and_information_gain, so the two agree exactly.
         n_cells = new[0, 0].size
         total, count = _kernels.entropy_gain_kernel(new.reshape(-1), old.reshape(-1),
                                                     np.empty(n_cells, dtype=np.float32), n_cells, np.float32(tol))
@@ -507,9 +507,10 @@ def entropy_and_information_gain(new: NDArray, old: NDArray, *, tol: float = STA
                                  backend: str = "numba") -> tuple[NDArray[np.float32], float, int]:
     """``(entropy(new), *information_gain(new, old))`` in one pass over both states.
 
-    What the perception loop needs after each step (eq. 12 for the gaze policy, the gain
-    for the diagnostics); the Numba path reads each state once and takes 14 + 14
-    logarithms per cell instead of 14 + 28.
+    Eq. 12 for the gaze policy and the gain for the diagnostics, from two states at hand;
+    the Numba path reads each state once and takes 14 + 14 logarithms per cell instead of
+    14 + 28. (``BVM.step``/``BVM.predict`` with ``entropy_out`` compute the same inside
+    the filter's own pass, which the perception loop uses.)
     """
     _check_backend(backend)
     new, old = _check_pair(new, old)
