@@ -9,7 +9,13 @@ eq. 11); SPEC.md section 4. The pipeline is
 ``bvm.vision.middlebury`` reads the shipped Middlebury pairs and scores disparity maps.
 """
 
-from bvm.vision.calibration import StereoCalibration, calibrate_stereo, sigma_min_from_reprojection
+from bvm.vision.calibration import (
+    CalibrationConfig,
+    StereoCalibration,
+    calibrate_stereo,
+    load_stereo_calibration,
+    sigma_min_from_reprojection,
+)
 from bvm.vision.camera import StereoCamera, read_middlebury_calib
 from bvm.vision.cyclopean import column_measurements, reproject_cyclopean
 from bvm.vision.matcher import MatcherConfig, StereoMatcher
@@ -23,8 +29,10 @@ from bvm.vision.sensor_model import (
 __all__ = [
     "StereoCamera",
     "read_middlebury_calib",
+    "CalibrationConfig",
     "StereoCalibration",
     "calibrate_stereo",
+    "load_stereo_calibration",
     "sigma_min_from_reprojection",
     "MatcherConfig",
     "StereoMatcher",

@@ -1,50 +1,182 @@
 """Chessboard stereo calibration (the role of Bouguet's toolbox in the paper, section III-C).
 
 :func:`calibrate_stereo` finds the inner corners of a chessboard in each image pair
-(``cv2.findChessboardCorners`` + ``cv2.cornerSubPix``), calibrates each camera
-(``cv2.calibrateCamera``), then the pair (``cv2.stereoCalibrateExtended``) and rectifies it
-(``cv2.stereoRectify`` with ``CALIB_ZERO_DISPARITY``). The result holds the rectified
-:class:`~bvm.vision.camera.StereoCamera`, everything needed to build the rectification maps
-and the reprojection errors.
+(``cv2.findChessboardCorners``), refines them with ``cv2.cornerSubPix`` in a window scaled to
+the board's square size *in pixels* in that image (:func:`refinement_half_window_px`),
+calibrates each camera (``cv2.calibrateCamera``), then the pair (``cv2.stereoCalibrateExtended``)
+and rectifies it (``cv2.stereoRectify`` with ``CALIB_ZERO_DISPARITY``).
+
+Outliers. After the fit every corner's reprojection residual (pixels, both cameras) is compared
+with ``outlier_sigmas`` robust standard deviations (see below). Each outlying corner is refined
+again, starting from where the fitted model projects it; a view where that still leaves an
+outlier is dropped and the pair calibrated again (at most ``max_rounds`` rounds). Every outlier
+and what was done with it is returned (:class:`CornerOutlier`), by image and by corner.
 
 ``sigma_min`` (eq. 10) from calibration, "taken as being equal to the maximum error exhibited
-by the stereovision system" (section III-C): a corner error of ``e`` pixels in each image gives a
-disparity error of up to ``delta_d = sqrt(2) e`` (independent errors in the two images add in
-quadrature), and since ``Z = f b / d`` the depth error is ``|dZ/dd| delta_d = Z^2 delta_d / (f b)``.
-It grows with depth, so its maximum over a grid is at the grid's reach::
+by the stereovision system" (section III-C). The *sample* maximum is no estimate of that: it
+grows with the number of corners and is set by the single worst detection (one failed corner
+of 2,700 made it 5.5 px and ``sigma_min`` 1 m). The statistic used instead is a robust bound:
 
-    sigma_min = rho_max^2 * sqrt(2) * e_max / (f * b)      (metres; f in px, b in m)
+- corner errors are modelled as isotropic Gaussian with per-axis deviation ``s``, so the error
+  norm ``r`` is Rayleigh distributed and ``median(r) = s sqrt(2 ln 2)``: ``s`` is estimated from
+  the *median* residual norm (:func:`robust_sigma_px`), which a few failed corners cannot move;
+- the error bound is the Rayleigh quantile ``e = s sqrt(-2 ln(1 - p))`` that a share
+  ``p = bound_coverage`` (default 0.997, the "3 sigma" share) of corners stay within
+  (:func:`error_bound_px`; ``e = 3.41 s = 2.41 x RMS`` for Gaussian errors). It bounds the
+  paper's maximum error in the sense that matters for eq. (10): all but 0.3 % of the system's
+  corner errors are smaller, whatever the number of corners.
+
+A corner error of ``e`` pixels in each image gives a disparity error of up to
+``delta_d = sqrt(2) e`` (independent errors in the two images add in quadrature), and since
+``Z = f b / d`` the depth error is ``|dZ/dd| delta_d = Z^2 delta_d / (f b)``. It grows with
+depth, so its maximum over a grid is at the grid's reach::
+
+    sigma_min = rho_max^2 * sqrt(2) * e / (f * b)      (metres; f in px, b in m)
 
 :func:`sigma_min_from_reprojection` computes it (on the optical axis, where rho = Z).
 """
 
 from __future__ import annotations
 
+import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
 
 import cv2
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from bvm.vision.camera import StereoCamera
 
 __all__ = [
+    "CalibrationConfig",
+    "CornerOutlier",
     "StereoCalibration",
+    "BoardCorners",
     "calibrate_stereo",
+    "calibrate_stereo_from_corners",
+    "detect_board_corners",
     "chessboard_object_points",
+    "error_bound_px",
+    "load_stereo_calibration",
+    "refinement_half_window_px",
+    "robust_sigma_px",
     "sigma_min_from_reprojection",
+    "corner_spacing_px",
 ]
 
-#: Refinement window (half size, px) and stopping criteria of ``cv2.cornerSubPix``.
-_SUBPIX_WINDOW_PX = 5
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
 _STEREO_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 200, 1e-9)
 #: Fewest pairs with the board found in both images for a calibration.
 MIN_PAIRS = 3
 #: Disparity error per unit image-point error: independent errors in two images (sqrt 2).
 _DISPARITY_ERROR_GAIN = math.sqrt(2.0)
+#: median(r) / s of a Rayleigh-distributed error norm r (isotropic 2-D Gaussian, per-axis s).
+_RAYLEIGH_MEDIAN = math.sqrt(2.0 * math.log(2.0))
+#: Format tag of the JSON that ``bvm calibrate-stereo`` writes (:func:`load_stereo_calibration`).
+CALIBRATION_FORMAT = "bvm-stereo-calibration/2"
+SIDES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class CalibrationConfig:
+    """Options of :func:`calibrate_stereo` (saved with every calibration).
+
+    window_share_of_square : float
+        ``cornerSubPix`` half window as a share of the board's square side in pixels, in
+        (0, 0.5): the window then holds the corner's four edges but no neighbouring corner.
+    min_half_window_px, max_half_window_px : int
+        Bounds of that half window in pixels (>= 2).
+    outlier_sigmas : float
+        A corner whose residual exceeds ``outlier_sigmas`` robust per-axis deviations
+        (:func:`robust_sigma_px`) is an outlier, > 0 (5: a clean Gaussian set of 3,000 corners
+        has a 1 % chance of one false alarm).
+    min_outlier_px : float
+        ... and exceeds this many pixels (a floor for near-perfect synthetic sets), >= 0.
+    max_rounds : int
+        Outlier rounds (refine again / drop views, recalibrate), >= 0.
+    bound_coverage : float
+        Share ``p`` of corner errors the ``sigma_min`` error bound covers, in (0.5, 1).
+    fix_aspect_ratio, zero_tangential : bool
+        Fix ``fx/fy`` and set tangential distortion to zero (usual for good lenses).
+    """
+
+    window_share_of_square: float = 0.35
+    min_half_window_px: int = 2
+    max_half_window_px: int = 30
+    outlier_sigmas: float = 5.0
+    min_outlier_px: float = 0.5
+    max_rounds: int = 3
+    bound_coverage: float = 0.997
+    fix_aspect_ratio: bool = True
+    zero_tangential: bool = True
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.window_share_of_square < 0.5:
+            raise ValueError(f"window_share_of_square must lie in (0, 0.5), got {self.window_share_of_square}")
+        if not 2 <= self.min_half_window_px <= self.max_half_window_px:
+            raise ValueError("need 2 <= min_half_window_px <= max_half_window_px, got "
+                             f"{self.min_half_window_px}, {self.max_half_window_px}")
+        if not self.outlier_sigmas > 0 or not self.min_outlier_px >= 0:
+            raise ValueError("outlier_sigmas must be > 0 and min_outlier_px >= 0 pixels")
+        if isinstance(self.max_rounds, bool) or not isinstance(self.max_rounds, int) or self.max_rounds < 0:
+            raise ValueError(f"max_rounds must be an integer >= 0, got {self.max_rounds!r}")
+        if not 0.5 < self.bound_coverage < 1.0:
+            raise ValueError(f"bound_coverage must lie in (0.5, 1), got {self.bound_coverage}")
+
+    def to_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class CornerOutlier:
+    """One outlying corner: image, board position, residual and what was done with it.
+
+    ``action`` is ``"refined again"`` (its new residual is below the threshold) or
+    ``"view dropped"`` (the pair was left out of the calibration).
+    """
+
+    pair: int
+    side: str  # "left" or "right"
+    image: str
+    corner: int  # index in OpenCV's row-major order
+    board_row: int
+    board_col: int
+    residual_px: float
+    threshold_px: float
+    action: str
+
+    def message(self) -> str:
+        return (f"{self.image}: corner {self.corner} (board row {self.board_row}, col {self.board_col}) "
+                f"is {self.residual_px:.2f} px from the fitted model (threshold {self.threshold_px:.2f} px): "
+                f"{self.action}")
+
+
+def robust_sigma_px(residuals_px: NDArray[np.floating]) -> float:
+    """Per-axis corner error ``s`` from the median residual norm: ``median(r) / sqrt(2 ln 2)``.
+
+    >>> r = np.hypot(*np.random.default_rng(0).normal(0.0, 0.2, (2, 20000)))
+    >>> round(robust_sigma_px(r), 2)
+    0.2
+    """
+    r = np.asarray(residuals_px, dtype=np.float64)
+    if r.size == 0 or not np.all(np.isfinite(r)):
+        raise ValueError("residuals_px must be a non-empty array of finite pixel errors")
+    return float(np.median(r)) / _RAYLEIGH_MEDIAN
+
+
+def error_bound_px(residuals_px: NDArray[np.floating], *, coverage: float) -> float:
+    """Rayleigh bound ``s sqrt(-2 ln(1 - coverage))`` on the corner error norm (module doc).
+
+    >>> r = np.hypot(*np.random.default_rng(0).normal(0.0, 0.2, (2, 20000)))
+    >>> round(error_bound_px(r, coverage=0.997), 2), round(float(np.quantile(r, 0.997)), 2)
+    (0.68, 0.68)
+    """
+    if not 0.0 < coverage < 1.0:
+        raise ValueError(f"coverage must lie in (0, 1), got {coverage}")
+    return robust_sigma_px(residuals_px) * math.sqrt(-2.0 * math.log(1.0 - coverage))
 
 
 def sigma_min_from_reprojection(
@@ -70,15 +202,95 @@ def chessboard_object_points(board_size: tuple[int, int], square_size_m: float) 
     cols, rows = board_size
     if cols < 2 or rows < 2:
         raise ValueError(f"board_size must count at least 2x2 inner corners, got {board_size}")
-    if not square_size_m > 0:
+    if not (math.isfinite(square_size_m) and square_size_m > 0):
         raise ValueError(f"square_size_m must be > 0 metres, got {square_size_m}")
     grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2).astype(np.float32)
     return np.hstack([grid * np.float32(square_size_m), np.zeros((grid.shape[0], 1), np.float32)])
 
 
+def corner_spacing_px(corners: NDArray[np.floating], board_size: tuple[int, int]) -> NDArray[np.float64]:
+    """``(n,)`` distance in pixels from each inner corner to its nearest grid neighbour (up, down,
+    left or right): the local square size, shortened where the board is foreshortened.
+
+    >>> c = chessboard_object_points((4, 3), 1.0)[:, :2] * np.array([30.0, 20.0], np.float32)
+    >>> corner_spacing_px(c, (4, 3)).tolist()[:4]
+    [20.0, 20.0, 20.0, 20.0]
+    """
+    cols, rows = board_size
+    p = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
+    near = np.full((rows, cols), np.inf)
+    dv = np.linalg.norm(np.diff(p, axis=0), axis=-1)  # (rows - 1, cols)
+    dh = np.linalg.norm(np.diff(p, axis=1), axis=-1)  # (rows, cols - 1)
+    near[:-1] = np.minimum(near[:-1], dv)
+    near[1:] = np.minimum(near[1:], dv)
+    near[:, :-1] = np.minimum(near[:, :-1], dh)
+    near[:, 1:] = np.minimum(near[:, 1:], dh)
+    return near.ravel()
+
+
+def refinement_half_window_px(spacing_px: ArrayLike, config: CalibrationConfig) -> NDArray[np.int64]:
+    """``cornerSubPix`` half windows (px) for corners whose nearest neighbours are ``spacing_px`` away:
+    ``window_share_of_square`` of it, so the window holds the corner's own four edges and no
+    neighbouring corner or board edge, within ``[min_half_window_px, max_half_window_px]``.
+
+    >>> refinement_half_window_px([40.0, 4.0, 200.0], CalibrationConfig()).tolist()
+    [14, 2, 30]
+    """
+    w = np.floor(config.window_share_of_square * np.asarray(spacing_px, dtype=np.float64)).astype(np.int64)
+    return np.clip(w, config.min_half_window_px, config.max_half_window_px)
+
+
+def _refine(grey: NDArray[np.uint8], corners: NDArray[np.floating], half_windows: NDArray[np.int64]
+            ) -> NDArray[np.float32]:
+    """``cornerSubPix`` of each corner in its own half window (one call per distinct window)."""
+    pts = np.ascontiguousarray(corners, np.float32).reshape(-1, 2).copy()
+    for w in np.unique(half_windows):
+        sel = np.flatnonzero(half_windows == w)
+        pts[sel] = cv2.cornerSubPix(grey, pts[sel].reshape(-1, 1, 2).copy(), (int(w), int(w)), (-1, -1),
+                                    _SUBPIX_CRITERIA).reshape(-1, 2)
+    return pts
+
+
+@dataclass(frozen=True)
+class BoardCorners:
+    """Corners of one image: ``(n, 2)`` float32 pixels (row-major board order) and the ``(n,)``
+    refinement half windows used (pixels)."""
+
+    corners: NDArray[np.float32]
+    half_windows_px: NDArray[np.int64]
+
+
+def _grey(img: object, name: str) -> NDArray[np.uint8]:
+    if img is None:
+        raise ValueError(f"{name}: the image could not be read (missing, empty or not an image file)")
+    if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim not in (2, 3) or img.size == 0:
+        desc = f"{img.dtype} {img.shape}" if isinstance(img, np.ndarray) else type(img).__name__
+        raise ValueError(f"{name}: calibration images must be uint8 (H, W) or (H, W, 3) arrays, got {desc}")
+    return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+
+
+def detect_board_corners(
+    grey: NDArray[np.uint8], board_size: tuple[int, int], *, config: CalibrationConfig = CalibrationConfig()
+) -> BoardCorners | None:
+    """The board's inner corners in one grey image, refined in a window scaled to its squares; None if not found."""
+    found, corners = cv2.findChessboardCorners(
+        grey, board_size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+    )
+    if not found:
+        return None
+    corners = corners.reshape(-1, 2)
+    w = refinement_half_window_px(corner_spacing_px(corners, board_size), config)
+    return BoardCorners(_refine(grey, corners, w), w)
+
+
 @dataclass(frozen=True)
 class StereoCalibration:
-    """Result of :func:`calibrate_stereo` (OpenCV conventions; lengths in metres)."""
+    """Result of :func:`calibrate_stereo` (OpenCV conventions; lengths in metres).
+
+    ``used_pairs`` are the indices of the pairs in the final fit; ``rms_error_px`` /
+    ``max_error_px`` / ``median_error_px`` summarise their per-corner residual norms (both
+    cameras), ``error_bound_px`` is the robust bound behind :meth:`sigma_min_m` (module doc).
+    """
 
     camera: StereoCamera
     image_size: tuple[int, int]  # (width, height) px
@@ -95,8 +307,15 @@ class StereoCalibration:
     Q: NDArray[np.float64]
     rms_error_px: float
     max_error_px: float
+    median_error_px: float
+    error_bound_px: float
     n_pairs: int
     used_pairs: tuple[int, ...]
+    board_size: tuple[int, int] = (0, 0)
+    square_size_m: float = 0.0
+    outliers: tuple[CornerOutlier, ...] = ()
+    dropped: tuple[tuple[int, str], ...] = ()  # (pair, reason) of pairs left out
+    config: CalibrationConfig = field(default_factory=CalibrationConfig)
 
     def rectification_maps(self) -> tuple[NDArray[np.float32], ...]:
         """``(map1x, map1y, map2x, map2y)`` for ``cv2.remap`` of the left and right images."""
@@ -113,44 +332,120 @@ class StereoCalibration:
         )
 
     def sigma_min_m(self, *, rho_m: float) -> float:
-        """``sigma_min`` at distance ``rho_m`` from the *maximum* reprojection error (section III-C)."""
-        return sigma_min_from_reprojection(self.camera, self.max_error_px, rho_m=rho_m)
+        """``sigma_min`` at distance ``rho_m`` from the robust corner-error bound (module doc)."""
+        return sigma_min_from_reprojection(self.camera, self.error_bound_px, rho_m=rho_m)
+
+    def vision_model(self, spec, *, prior_occupancy: float | None = None, outlier_floor: float | None = None):
+        """The :class:`~bvm.vision.sensor_model.VisionSensorModel` of this pair on grid ``spec``,
+        with ``sigma_min`` at the grid's reach ``spec.rho_max`` (other options: ``VisionConfig``'s defaults)."""
+        from bvm.vision.sensor_model import VisionConfig, VisionSensorModel
+
+        d = VisionConfig()
+        return VisionSensorModel(
+            spec, self.camera, sigma_min_m=self.sigma_min_m(rho_m=spec.rho_max),
+            prior_occupancy=d.prior_occupancy if prior_occupancy is None else prior_occupancy,
+            outlier_floor=d.outlier_floor if outlier_floor is None else outlier_floor,
+        )
 
     def to_dict(self) -> dict[str, object]:
         out: dict[str, object] = {"camera": self.camera.to_dict(), "image_size": list(self.image_size)}
-        for name in ("K1", "D1", "K2", "D2", "R", "T", "R1", "R2", "P1", "P2", "Q"):
+        for name in _MATRICES:
             out[name] = np.asarray(getattr(self, name)).tolist()
         out.update(rms_error_px=self.rms_error_px, max_error_px=self.max_error_px,
-                   n_pairs=self.n_pairs, used_pairs=list(self.used_pairs))
+                   median_error_px=self.median_error_px, error_bound_px=self.error_bound_px,
+                   n_pairs=self.n_pairs, used_pairs=list(self.used_pairs), board_size=list(self.board_size),
+                   square_size_m=self.square_size_m, outliers=[asdict(o) for o in self.outliers],
+                   dropped=[list(d) for d in self.dropped], config=self.config.to_dict())
         return out
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "StereoCalibration":
-        arrays = {n: np.asarray(d[n], dtype=np.float64)
-                  for n in ("K1", "D1", "K2", "D2", "R", "T", "R1", "R2", "P1", "P2", "Q")}
+        arrays = {n: np.asarray(d[n], dtype=np.float64) for n in _MATRICES}
         w, h = d["image_size"]  # type: ignore[misc]
         return cls(
             camera=StereoCamera.from_dict(d["camera"]), image_size=(int(w), int(h)),  # type: ignore[arg-type]
             rms_error_px=float(d["rms_error_px"]), max_error_px=float(d["max_error_px"]),  # type: ignore[arg-type]
+            median_error_px=float(d["median_error_px"]), error_bound_px=float(d["error_bound_px"]),  # type: ignore[arg-type]
             n_pairs=int(d["n_pairs"]), used_pairs=tuple(int(i) for i in d["used_pairs"]),  # type: ignore[arg-type, union-attr]
+            board_size=tuple(int(v) for v in d["board_size"]),  # type: ignore[arg-type, union-attr]
+            square_size_m=float(d["square_size_m"]),  # type: ignore[arg-type]
+            outliers=tuple(CornerOutlier(**o) for o in d["outliers"]),  # type: ignore[arg-type, union-attr]
+            dropped=tuple((int(p), str(r)) for p, r in d["dropped"]),  # type: ignore[misc, union-attr]
+            config=CalibrationConfig(**d["config"]),  # type: ignore[arg-type]
             **arrays,
         )
 
+    def save(self, path: str | Path, **extra: object) -> None:
+        """Write the JSON that :func:`load_stereo_calibration` reads (``extra``: more top-level entries)."""
+        out = {"format": CALIBRATION_FORMAT, "calibration": self.to_dict(), **extra}
+        p = Path(path)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(out, indent=2))
 
-def _grey(img: NDArray) -> NDArray[np.uint8]:
-    if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim not in (2, 3):
-        raise ValueError("calibration images must be uint8 (H, W) or (H, W, 3) arrays")
-    return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+
+_MATRICES = ("K1", "D1", "K2", "D2", "R", "T", "R1", "R2", "P1", "P2", "Q")
 
 
-def _find_corners(grey: NDArray[np.uint8], board_size: tuple[int, int]) -> NDArray[np.float32] | None:
-    found, corners = cv2.findChessboardCorners(
-        grey, board_size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+def load_stereo_calibration(path: str | Path) -> StereoCalibration:
+    """Read a calibration written by ``bvm calibrate-stereo`` (or :meth:`StereoCalibration.save`).
+
+    ``load_stereo_calibration(p).camera`` is the :class:`StereoCamera`;
+    ``load_stereo_calibration(p).vision_model(spec)`` the sensor model with its ``sigma_min``.
+    """
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{p}: no such calibration file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{p}: not a JSON calibration file ({exc})") from None
+    if not isinstance(d, dict) or d.get("format") != CALIBRATION_FORMAT:
+        found = d.get("format") if isinstance(d, dict) else None
+        raise ValueError(f"{p}: not a {CALIBRATION_FORMAT} file (format {found!r}); "
+                         "re-run bvm calibrate-stereo to write one")
+    try:
+        return StereoCalibration.from_dict(d["calibration"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{p}: truncated or malformed calibration ({type(exc).__name__}: {exc})") from None
+
+
+@dataclass
+class _Fit:
+    K1: NDArray
+    D1: NDArray
+    K2: NDArray
+    D2: NDArray
+    R: NDArray
+    T: NDArray
+    residuals: list[NDArray]  # per used pair: (2, n) residual norms (left, right)
+    projections: list[NDArray]  # per used pair: (2, n, 2) model projections
+
+
+def _fit(obj, pts_l, pts_r, image_size, config: CalibrationConfig) -> _Fit:
+    objs = [obj] * len(pts_l)
+    flags = cv2.CALIB_FIX_K3
+    if config.fix_aspect_ratio:
+        flags |= cv2.CALIB_FIX_ASPECT_RATIO
+    if config.zero_tangential:
+        flags |= cv2.CALIB_ZERO_TANGENT_DIST
+    pl = [p.reshape(-1, 1, 2) for p in pts_l]
+    pr = [p.reshape(-1, 1, 2) for p in pts_r]
+    _, K1, D1, _, _ = cv2.calibrateCamera(objs, pl, image_size, None, None, flags=flags)
+    _, K2, D2, _, _ = cv2.calibrateCamera(objs, pr, image_size, None, None, flags=flags)
+    _, K1, D1, K2, D2, R, T, _, _, rvecs, tvecs, _ = cv2.stereoCalibrateExtended(
+        objs, pl, pr, K1, D1, K2, D2, image_size, np.eye(3), np.zeros((3, 1)),
+        flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=_STEREO_CRITERIA,
     )
-    if not found:
-        return None
-    w = (_SUBPIX_WINDOW_PX, _SUBPIX_WINDOW_PX)
-    return cv2.cornerSubPix(grey, corners, w, (-1, -1), _SUBPIX_CRITERIA)
+    residuals, projections = [], []
+    for rv, tv, a, b in zip(rvecs, tvecs, pts_l, pts_r):
+        proj_l, _ = cv2.projectPoints(obj, rv, tv, K1, D1)
+        Rl, _ = cv2.Rodrigues(rv)
+        rv_r, _ = cv2.Rodrigues(R @ Rl)
+        proj_r, _ = cv2.projectPoints(obj, rv_r, R @ tv + T, K2, D2)
+        proj = np.stack([proj_l.reshape(-1, 2), proj_r.reshape(-1, 2)])
+        residuals.append(np.linalg.norm(proj - np.stack([a, b]), axis=-1))
+        projections.append(proj)
+    return _Fit(K1, D1, K2, D2, R, T, residuals, projections)
 
 
 def calibrate_stereo(
@@ -159,8 +454,8 @@ def calibrate_stereo(
     *,
     board_size: tuple[int, int],
     square_size_m: float,
-    fix_aspect_ratio: bool = True,
-    zero_tangential: bool = True,
+    config: CalibrationConfig = CalibrationConfig(),
+    names: Sequence[tuple[str, str]] | None = None,
 ) -> StereoCalibration:
     """Calibrate and rectify a stereo pair from chessboard image pairs.
 
@@ -172,68 +467,182 @@ def calibrate_stereo(
         Inner corners per row and per column (OpenCV's ``patternSize``), e.g. (9, 6).
     square_size_m : float
         Side of a square in metres (sets the unit of the baseline).
-    fix_aspect_ratio, zero_tangential : bool
-        Fix ``fx/fy`` and set tangential distortion to zero (usual for good lenses).
+    config : CalibrationConfig
+        Corner refinement, outlier handling, lens model.
+    names : sequence of (str, str), optional
+        The images' file names, for messages and errors (default ``left[i]`` / ``right[i]``).
 
-    Pairs where the board is not found in both images are skipped (``used_pairs`` lists the
-    rest); fewer than ``MIN_PAIRS`` usable pairs raise ``ValueError``.
+    Pairs where the board is not found in both images are skipped (``dropped`` says why);
+    fewer than ``MIN_PAIRS`` usable pairs raise ``ValueError``.
     """
     if len(left_images) != len(right_images):
         raise ValueError(f"got {len(left_images)} left and {len(right_images)} right images; pass pairs")
-    if len(left_images) < MIN_PAIRS:
-        raise ValueError(f"need at least {MIN_PAIRS} image pairs, got {len(left_images)}")
-    greys_l = [_grey(i) for i in left_images]
-    greys_r = [_grey(i) for i in right_images]
-    sizes = {g.shape for g in greys_l + greys_r}
-    if len(sizes) != 1:
-        raise ValueError(f"all calibration images must have the same size, got {sorted(sizes)}")
-    h, w = greys_l[0].shape
+    names = _check_names(names, len(left_images))
+    greys_l = [_grey(img, names[i][0]) for i, img in enumerate(left_images)]
+    greys_r = [_grey(img, names[i][1]) for i, img in enumerate(right_images)]
+    corners_l: list[BoardCorners | None] = []
+    corners_r: list[BoardCorners | None] = []
+    for gl, gr in zip(greys_l, greys_r):
+        cl = detect_board_corners(gl, board_size, config=config)
+        corners_l.append(cl)
+        corners_r.append(detect_board_corners(gr, board_size, config=config) if cl is not None else None)
+    return calibrate_stereo_from_corners(greys_l, greys_r, corners_l, corners_r, board_size=board_size,
+                                         square_size_m=square_size_m, config=config, names=names)
+
+
+def _check_names(names, n: int) -> list[tuple[str, str]]:
+    if names is None:
+        return [(f"left[{i}]", f"right[{i}]") for i in range(n)]
+    names = [(str(a), str(b)) for a, b in names]
+    if len(names) != n:
+        raise ValueError(f"names must give one (left, right) name per pair: {len(names)} names for {n} pairs")
+    return names
+
+
+def calibrate_stereo_from_corners(
+    left_images: Sequence[NDArray[np.uint8]],
+    right_images: Sequence[NDArray[np.uint8]],
+    left_corners: Sequence[BoardCorners | None],
+    right_corners: Sequence[BoardCorners | None],
+    *,
+    board_size: tuple[int, int],
+    square_size_m: float,
+    config: CalibrationConfig = CalibrationConfig(),
+    names: Sequence[tuple[str, str]] | None = None,
+) -> StereoCalibration:
+    """:func:`calibrate_stereo` from corners already detected (e.g. by another detector).
+
+    The images (uint8 grey or colour) are needed to refine outlying corners again; a ``None``
+    corner entry means the board was not found in that image.
+    """
+    n = len(left_images)
+    if not (len(right_images) == len(left_corners) == len(right_corners) == n):
+        raise ValueError("left/right images and corners must all count the same pairs, got "
+                         f"{n}, {len(right_images)}, {len(left_corners)}, {len(right_corners)}")
+    names = _check_names(names, n)
+    if n < MIN_PAIRS:
+        raise ValueError(f"need at least {MIN_PAIRS} image pairs, got {n}")
+    greys = [[_grey(img, names[i][s]) for i, img in enumerate(imgs)]
+             for s, imgs in enumerate((left_images, right_images))]
+    shapes = {g.shape for side in greys for g in side}
+    if len(shapes) != 1:
+        by_shape = {}
+        for s in range(2):
+            for i, g in enumerate(greys[s]):
+                by_shape.setdefault(g.shape, names[i][s])
+        listing = ", ".join(f"{w}x{h} (e.g. {nm})" for (h, w), nm in by_shape.items())
+        raise ValueError(f"all calibration images must have the same size, got {listing}")
+    h, w = greys[0][0].shape
     image_size = (w, h)
     obj = chessboard_object_points(board_size, square_size_m)
-    pts_l, pts_r, used = [], [], []
-    for i, (gl, gr) in enumerate(zip(greys_l, greys_r)):
-        cl = _find_corners(gl, board_size)
-        cr = _find_corners(gr, board_size) if cl is not None else None
-        if cl is not None and cr is not None:
-            pts_l.append(cl)
-            pts_r.append(cr)
-            used.append(i)
-    if len(used) < MIN_PAIRS:
-        raise ValueError(
-            f"the {board_size[0]}x{board_size[1]} chessboard was found in both images of only "
-            f"{len(used)} pairs (need {MIN_PAIRS}); check board_size (inner corners) and the images"
-        )
-    objs = [obj] * len(used)
-    flags = cv2.CALIB_FIX_K3
-    if fix_aspect_ratio:
-        flags |= cv2.CALIB_FIX_ASPECT_RATIO
-    if zero_tangential:
-        flags |= cv2.CALIB_ZERO_TANGENT_DIST
-    _, K1, D1, _, _ = cv2.calibrateCamera(objs, pts_l, image_size, None, None, flags=flags)
-    _, K2, D2, _, _ = cv2.calibrateCamera(objs, pts_r, image_size, None, None, flags=flags)
-    rms, K1, D1, K2, D2, R, T, _, _, rvecs, tvecs, _ = cv2.stereoCalibrateExtended(
-        objs, pts_l, pts_r, K1, D1, K2, D2, image_size, np.eye(3), np.zeros((3, 1)),
-        flags=flags | cv2.CALIB_USE_INTRINSIC_GUESS, criteria=_STEREO_CRITERIA,
-    )
-    # Largest per-corner reprojection error over both cameras (section III-C's "maximum error").
-    max_err = 0.0
-    for rv, tv, pl, pr in zip(rvecs, tvecs, pts_l, pts_r):
-        proj_l, _ = cv2.projectPoints(obj, rv, tv, K1, D1)
-        Rl, _ = cv2.Rodrigues(rv)
-        rv_r, _ = cv2.Rodrigues(R @ Rl)
-        proj_r, _ = cv2.projectPoints(obj, rv_r, R @ tv + T, K2, D2)
-        err_l = np.linalg.norm(proj_l.reshape(-1, 2) - pl.reshape(-1, 2), axis=1)
-        err_r = np.linalg.norm(proj_r.reshape(-1, 2) - pr.reshape(-1, 2), axis=1)
-        max_err = max(max_err, float(err_l.max()), float(err_r.max()))
+    dropped: list[tuple[int, str]] = []
+    pts: dict[int, list[NDArray[np.float32]]] = {}
+    windows: dict[int, tuple[NDArray, NDArray]] = {}
+    for i, (cl, cr) in enumerate(zip(left_corners, right_corners)):
+        if cl is None or cr is None:
+            side = names[i][0] if cl is None else names[i][1]
+            dropped.append((i, f"{side}: the {board_size[0]}x{board_size[1]} chessboard was not found"))
+            continue
+        for s, c in ((0, cl), (1, cr)):
+            if c.corners.shape != (obj.shape[0], 2):
+                raise ValueError(f"{names[i][s]}: {c.corners.shape[0]} corners for a "
+                                 f"{board_size[0]}x{board_size[1]} board ({obj.shape[0]} expected)")
+        pts[i] = [cl.corners.astype(np.float32).copy(), cr.corners.astype(np.float32).copy()]
+        windows[i] = (np.asarray(cl.half_windows_px), np.asarray(cr.half_windows_px))
+    _require_pairs(pts, board_size)
+    outliers: list[CornerOutlier] = []
+    fit = None
+    for round_ in range(config.max_rounds + 1):
+        used = sorted(pts)
+        fit = _fit(obj, [pts[i][0] for i in used], [pts[i][1] for i in used], image_size, config)
+        if round_ == config.max_rounds:
+            break
+        all_r = np.concatenate([r.ravel() for r in fit.residuals])
+        threshold = max(config.outlier_sigmas * robust_sigma_px(all_r), config.min_outlier_px)
+        changed = False
+        for k, i in enumerate(used):
+            bad = np.argwhere(fit.residuals[k] > threshold)
+            if bad.size == 0:
+                continue
+            changed = True
+            keep_view = True
+            found = []
+            for s, j in bad:
+                again, ok = _refine_again(greys[s][i], fit.projections[k][s, j], int(windows[i][s][j]),
+                                          threshold, config)
+                keep_view &= ok
+                found.append((s, j, again))
+            for s, j, again in found:
+                action = "refined again" if keep_view else "view dropped"
+                outliers.append(CornerOutlier(
+                    pair=i, side=SIDES[s], image=names[i][s], corner=int(j), board_row=int(j) // board_size[0],
+                    board_col=int(j) % board_size[0], residual_px=float(fit.residuals[k][s, j]),
+                    threshold_px=float(threshold), action=action))
+                if keep_view:
+                    pts[i][s][j] = again
+            if not keep_view:
+                del pts[i]
+                dropped.append((i, f"{names[i][0]} / {names[i][1]}: corners still off the model after "
+                                   "refining them again"))
+        if not changed:
+            break
+        _require_pairs(pts, board_size, after_outliers=True)
+    assert fit is not None
+    used = sorted(pts)
     R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
-        K1, D1, K2, D2, image_size, R, T, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0
+        fit.K1, fit.D1, fit.K2, fit.D2, image_size, fit.R, fit.T, flags=cv2.CALIB_ZERO_DISPARITY, alpha=0
     )
     if abs(P2[1, 3]) > abs(P2[0, 3]):
         raise ValueError("the calibrated pair is vertical (one camera above the other); only "
                          "horizontal pairs with the right camera at +X are supported")
+    if P2[0, 3] > 0:
+        raise ValueError(
+            f"the 'right' camera sits {abs(fit.T[0, 0]) * 1000:.1f} mm to the LEFT of the 'left' one: the "
+            f"images look swapped (e.g. {names[used[0]][0]} shows the right camera's view); swap left and "
+            "right (bvm calibrate-stereo --swap)"
+        )
     camera = StereoCamera.from_opencv(P1, P2, image_size=image_size)
+    r = np.concatenate([x.ravel() for x in fit.residuals])
     return StereoCalibration(
-        camera=camera, image_size=image_size, K1=K1, D1=D1, K2=K2, D2=D2, R=R, T=T,
-        R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, rms_error_px=float(rms), max_error_px=max_err,
-        n_pairs=len(left_images), used_pairs=tuple(used),
+        camera=camera, image_size=image_size, K1=fit.K1, D1=fit.D1, K2=fit.K2, D2=fit.D2, R=fit.R, T=fit.T,
+        R1=R1, R2=R2, P1=P1, P2=P2, Q=Q, rms_error_px=float(np.sqrt(np.mean(r**2))),
+        max_error_px=float(r.max()), median_error_px=float(np.median(r)),
+        error_bound_px=error_bound_px(r, coverage=config.bound_coverage), n_pairs=n, used_pairs=tuple(used),
+        board_size=(int(board_size[0]), int(board_size[1])), square_size_m=float(square_size_m),
+        outliers=tuple(outliers), dropped=tuple(sorted(dropped)), config=config,
+    )
+
+
+def _refine_again(grey, predicted: NDArray, half_window: int, threshold: float, config: CalibrationConfig
+                  ) -> tuple[NDArray[np.float32], bool]:
+    """Refine an outlying corner again from where the fitted model puts it, in its window and
+    then in half of it (clutter or the board's edge inside the window pulls corners off).
+
+    The refinement starts from the prediction and from four points around it (a third of the
+    window away): only a real corner pulls all five starts to one point; on a flat patch the
+    starts stay where they were. Returns the corner (the mean of the five) and whether they
+    agree within ``threshold`` and lie within it of the prediction.
+    """
+    p = np.asarray(predicted, np.float64)
+    again = p.astype(np.float32)
+    for w in dict.fromkeys((half_window, max(config.min_half_window_px, half_window // 2))):
+        d = max(1.0, w / 3.0)
+        starts = (p + np.array([[0, 0], [d, d], [-d, d], [d, -d], [-d, -d]])).astype(np.float32)
+        ends = _refine(grey, starts, np.full(len(starts), w))
+        again = ends.mean(axis=0).astype(np.float32)
+        spread = float(np.linalg.norm(ends - again, axis=1).max())
+        if spread <= threshold and float(np.linalg.norm(again - p)) <= threshold:
+            return again, True
+    return again, False
+
+
+def _require_pairs(pts: dict, board_size: tuple[int, int], *, after_outliers: bool = False) -> None:
+    if len(pts) >= MIN_PAIRS:
+        return
+    if after_outliers:
+        raise ValueError(f"only {len(pts)} pairs are left after dropping views with outlying corners "
+                         f"(need {MIN_PAIRS}); see the outliers listed above and retake those views")
+    raise ValueError(
+        f"the {board_size[0]}x{board_size[1]} chessboard was found in both images of only "
+        f"{len(pts)} pairs (need {MIN_PAIRS}); check board_size (inner corners) and the images"
     )

@@ -193,6 +193,13 @@ class StereoCamera:
             doffs_px=float(P2[0, 2] - P1[0, 2]),
         )
 
+    @classmethod
+    def from_calibration_file(cls, path: str | Path) -> "StereoCamera":
+        """The rectified pair saved by ``bvm calibrate-stereo`` (:func:`bvm.vision.load_stereo_calibration`)."""
+        from bvm.vision.calibration import load_stereo_calibration
+
+        return load_stereo_calibration(path).camera
+
     def to_dict(self) -> dict[str, float | int]:
         return asdict(self)
 

@@ -23,6 +23,8 @@ column measurements (:mod:`bvm.vision.cyclopean`) -> likelihood ``(2, *spec.shap
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -32,6 +34,9 @@ from bvm.grid import GridSpec
 from bvm.vision.camera import StereoCamera
 from bvm.vision.cyclopean import ColumnWorkspace, check_rotation, column_measurements
 from bvm.vision.matcher import MatcherConfig
+
+if TYPE_CHECKING:
+    from bvm.vision.calibration import StereoCalibration
 
 __all__ = ["VisionConfig", "VisionSensorModel", "population_code", "occlusion_likelihood"]
 
@@ -191,6 +196,22 @@ class VisionSensorModel:
             spec, camera, sigma_min_m=config.sigma_min_m, prior_occupancy=config.prior_occupancy,
             outlier_floor=config.outlier_floor, min_pixels_per_column=config.min_pixels_per_column,
         )
+
+    @classmethod
+    def from_calibration(
+        cls,
+        spec: GridSpec,
+        calibration: "StereoCalibration | str | Path",
+        *,
+        prior_occupancy: float = VisionConfig.prior_occupancy,
+        outlier_floor: float = VisionConfig.outlier_floor,
+    ) -> "VisionSensorModel":
+        """The model of a calibrated pair: a :class:`~bvm.vision.calibration.StereoCalibration` or
+        the JSON file ``bvm calibrate-stereo`` wrote; ``sigma_min`` is its bound at ``spec.rho_max``."""
+        from bvm.vision.calibration import StereoCalibration, load_stereo_calibration
+
+        calib = calibration if isinstance(calibration, StereoCalibration) else load_stereo_calibration(calibration)
+        return calib.vision_model(spec, prior_occupancy=prior_occupancy, outlier_floor=outlier_floor)
 
     def column_measurements(
         self, disparity_px: ArrayLike, confidence: ArrayLike, *, R_EH: ArrayLike | None = None
