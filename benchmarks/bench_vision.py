@@ -2,14 +2,21 @@
 
 Run: ``python benchmarks/bench_vision.py`` (``BVM_BENCH_QUICK=1`` for a short run).
 
-1. **Disparity quality** on the shipped Middlebury pairs (2014 quarter resolution, 2003): the
-   bad-pixel rate (error > 2 px on non-occluded pixels) of the default :class:`StereoMatcher`,
-   over the pixels it reports (``bad``) and with holes counted as bad (``bad_all``), and the
+1. **Disparity quality at matched density** on the six shipped Middlebury pairs (2014 quarter
+   resolution, 2003). The confidence table was fitted on ArtL, tsukuba and venus ("tune"); the
+   figures on Motorcycle, Teddy and teddy are held out. Bad = |d - gt| > 2 px on non-occluded
+   pixels. Baseline: one plain OpenCV SGBM pass with the same settings at uniqueness ratios
+   u = 20 (the matcher's) / 30 / 40 / 50 (higher ratio = sparser, cleaner). ``StereoMatcher``
+   is one pass at ratio 20 whose pixels are kept in order of confidence down to the baseline's
    density.
-2. **Matching speed** at 640 x 480 (Teddy, scaled by 640/450 and cropped to 480 rows):
-   ``StereoMatcher.compute`` (two SGBM passes + confidence) against one plain OpenCV SGBM pass
+2. **Reliability** of the confidence as ``P(correct)``: predicted vs observed share correct per
+   bin and the expected calibration error (ECE), per scene; and the **map at equal density**:
+   the same disparities into the vision model with the calibrated confidence vs a constant one
+   (every pixel the scene's mean P), scored against the ground-truth column distances.
+3. **Matching speed** at 640 x 480 (Teddy, scaled by 640/450 and cropped to 480 rows):
+   ``StereoMatcher.compute`` (one SGBM pass + confidence) against one plain OpenCV SGBM pass
    measured in the same run.
-3. **Likelihood speed**: that frame's disparity + confidence -> the likelihood over the paper's
+4. **Likelihood speed**: that frame's disparity + confidence -> the likelihood over the paper's
    324,000-cell grid (:meth:`VisionSensorModel.likelihood`). Teddy's camera has a narrow field
    of view (f = 2133 px at 640 px: 17 x 13 deg, about 110 grid columns), so the frame is also
    re-interpreted with an IMPEP-like wide camera (f = 500 px: 65 x 51 deg, about 1,400 columns;
@@ -35,10 +42,13 @@ import numpy as np
 
 from bvm.grid import GridSpec, cartesian_to_spherical
 from bvm.vision import MatcherConfig, StereoCamera, StereoMatcher, VisionSensorModel, reproject_cyclopean
+from bvm.vision.calibration import sigma_min_from_reprojection
+from bvm.vision.confidence import CORRECT_THRESHOLD_PX, reliability
 from bvm.vision.middlebury import (
     MIDDLEBURY2003_SCENES,
     MIDDLEBURY2014_SCENES,
     bad_pixel_rate,
+    bad_pixel_rate_at_density,
     load_middlebury2003,
     load_middlebury2014,
 )
@@ -72,17 +82,113 @@ def _num_disparities(max_disparity_px: float) -> int:
     return int(math.ceil(max_disparity_px / 16.0) * 16)
 
 
-def quality_table() -> None:
-    print("\n## Disparity quality (default StereoMatcher; bad = |d - gt| > 2 px, non-occluded pixels)")
-    print(f"{'scene':<22}{'size':>10}{'bad':>8}{'bad_all':>9}{'density':>9}")
-    scenes = [("2014q/" + s, load_middlebury2014(s)) for s in MIDDLEBURY2014_SCENES]
-    scenes += [("2003/" + s, load_middlebury2003(s)) for s in MIDDLEBURY2003_SCENES]
+#: Scenes the confidence table was fitted on (the rest are held out).
+TUNE_SCENES = ("ArtL", "tsukuba", "venus")
+#: Uniqueness ratios of the plain-SGBM baseline, above the matcher's own (percent).
+UNIQUENESS_STEPS = (0, 10, 20, 30)
+
+
+def _scenes():
+    out = [("2014q/" + s, load_middlebury2014(s)) for s in MIDDLEBURY2014_SCENES]
+    return out + [("2003/" + s, load_middlebury2003(s)) for s in MIDDLEBURY2003_SCENES]
+
+
+def _split(sc) -> str:
+    return "tune" if sc.name in TUNE_SCENES else "held-out"
+
+
+def plain_sgbm(cfg: MatcherConfig, channels: int, uniqueness: int) -> cv2.StereoSGBM:
+    """One OpenCV SGBM pass with the matcher's settings (the baseline)."""
+    area = channels * cfg.block_size**2
+    return cv2.StereoSGBM_create(
+        minDisparity=cfg.min_disparity_px, numDisparities=cfg.num_disparities, blockSize=cfg.block_size,
+        P1=cfg.p1_factor * area, P2=cfg.p2_factor * area, disp12MaxDiff=-1, preFilterCap=cfg.pre_filter_cap,
+        uniquenessRatio=uniqueness, speckleWindowSize=cfg.speckle_window_px, speckleRange=cfg.speckle_range_px,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
+    )
+
+
+def _plain_disparity(cfg, left, right, uniqueness):
+    raw = plain_sgbm(cfg, left.shape[2] if left.ndim == 3 else 1, uniqueness).compute(left, right)
+    return np.where(raw > (cfg.min_disparity_px - 1) * 16, raw / 16.0, np.nan).astype(np.float32)
+
+
+def quality_table(scenes) -> dict:
+    print("\n## Disparity quality at matched density (bad = |d - gt| > 2 px on non-occluded pixels)")
+    print(f"baseline: one plain SGBM pass at uniqueness ratio u; ours: StereoMatcher (one pass, "
+          f"u = {MatcherConfig().uniqueness_ratio}) keeping its most confident pixels down to the baseline's density")
+    print(f"{'scene':<20}{'split':>9}{'u':>4}{'density':>9}{'plain bad':>11}{'ours bad':>10}{'ours/plain':>12}")
+    matched = {}
+    worst = 0.0
     for name, sc in scenes:
-        m = StereoMatcher(config=MatcherConfig(num_disparities=_num_disparities(sc.max_disparity_px)))
-        d, _ = m.compute(sc.left, sc.right)
-        r = bad_pixel_rate(d, sc.gt_disparity_px, sc.nonoccluded)
-        h, w = d.shape
-        print(f"{name:<22}{f'{w}x{h}':>10}{r['bad_valid']:>8.3f}{r['bad_all']:>9.3f}{r['density']:>9.3f}")
+        cfg = MatcherConfig(num_disparities=_num_disparities(sc.max_disparity_px))
+        d, conf = StereoMatcher(config=cfg).compute(sc.left, sc.right)
+        matched[name] = (sc, d, conf)
+        for u in (cfg.uniqueness_ratio + du for du in UNIQUENESS_STEPS):
+            r = bad_pixel_rate(_plain_disparity(cfg, sc.left, sc.right, u), sc.gt_disparity_px, sc.nonoccluded)
+            own = bad_pixel_rate(d, sc.gt_disparity_px, sc.nonoccluded)["density"]
+            dens = min(r["density"], own)
+            ours = bad_pixel_rate_at_density(d, conf, sc.gt_disparity_px, sc.nonoccluded, density=dens)
+            ratio = ours / r["bad_valid"] if r["bad_valid"] > 0 else float("nan")
+            worst = max(worst, ratio)
+            print(f"{name:<20}{_split(sc):>9}{u:>4}{r['density']:>9.3f}{r['bad_valid']:>11.4f}{ours:>10.4f}{ratio:>12.3f}")
+    print(f"(largest ours/plain ratio: {worst:.3f}; the confidence table was fitted on {', '.join(TUNE_SCENES)})")
+    return matched
+
+
+def reliability_and_map_tables(matched) -> None:
+    print("\n## Reliability of the confidence as P(correct) (predicted / observed share correct per bin)")
+    print(f"{'scene':<20}{'split':>9}{'ECE':>7}  bins 0.6-0.7 / 0.7-0.8 / 0.8-0.9 / 0.9-1.0 (pixels)")
+    for name, (sc, d, conf) in matched.items():
+        m = sc.nonoccluded & np.isfinite(sc.gt_disparity_px) & np.isfinite(d)
+        pred, obs, n, ece = reliability(conf[m], np.abs(d[m] - sc.gt_disparity_px[m]) <= CORRECT_THRESHOLD_PX)
+        cells = "  ".join(f"{pred[b]:.2f}/{obs[b]:.2f} ({n[b]})" for b in range(6, 10) if n[b])
+        print(f"{name:<20}{_split(sc):>9}{ece:>7.3f}  {cells}")
+    print("\n## Map at equal density: calibrated confidence vs a constant one (same pixels, one update)")
+    print("within1 = share of ground-truth columns whose most occupied cell is within one cell of the truth")
+    print(f"{'scene':<20}{'split':>9}{'columns':>9}{'within1 P':>11}{'within1 const':>15}")
+    for name, (sc, d, conf) in matched.items():
+        if sc.camera is None or sc.name not in MAP_GRIDS:
+            continue
+        rmin, rmax, n = MAP_GRIDS[sc.name]
+        spec = GridSpec(n_rho=n, rho_min=rmin, rho_max=rmax, theta_range_deg=(-30, 30), d_theta_deg=1.0,
+                        phi_range_deg=(-20, 20), d_phi_deg=1.0)
+        sigma = sigma_min_from_reprojection(sc.camera, MAP_REPROJECTION_ERROR_PX, rho_m=rmax)
+        model = VisionSensorModel(spec, sc.camera, sigma_min_m=sigma, prior_occupancy=PRIOR_OCCUPANCY)
+        gt_cell = gt_column_cells(sc, spec)
+        const = np.where(conf > 0, np.float32(conf[conf > 0].mean()), 0).astype(np.float32)
+        scores = []
+        for c in (conf, const):
+            L = model.likelihood(d, c)
+            occ = L[1] * PRIOR_OCCUPANCY / (L[1] * PRIOR_OCCUPANCY + L[0] * (1 - PRIOR_OCCUPANCY))
+            cols = (gt_cell >= 0) & np.any(L[0] != L[1], axis=0)
+            scores.append((int(cols.sum()), float(np.mean(np.abs(np.argmax(occ, 0) - gt_cell)[cols] <= 1))))
+        print(f"{name:<20}{_split(sc):>9}{scores[0][0]:>9}{scores[0][1]:>11.3f}{scores[1][1]:>15.3f}")
+
+
+#: Grids (rho_min, rho_max m, N) that cover the metric scenes' depths.
+MAP_GRIDS = {"ArtL": (0.8, 2.5, 12), "Motorcycle": (0.8, 5.0, 20), "Teddy": (0.8, 2.5, 12)}
+#: Corner error assumed for the Middlebury pairs (they ship no calibration residuals), px.
+MAP_REPROJECTION_ERROR_PX = 0.5
+
+
+def gt_column_cells(sc, spec: GridSpec, min_pixels: int = 5):
+    """Ground-truth distance cell of each grid column (median GT distance of its pixels), -1 if none."""
+    pts = reproject_cyclopean(sc.gt_disparity_px, sc.camera).reshape(-1, 3)
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    rho, theta, phi = cartesian_to_spherical(pts)
+    idx, inside = spec.spherical_to_index(np.full_like(rho, spec.rho_centers[0]), theta, phi)
+    col = idx[inside, 1] * spec.n_phi + idx[inside, 2]
+    rho = rho[inside]
+    order = np.argsort(col, kind="stable")
+    cols, starts = np.unique(col[order], return_index=True)
+    gt_rho = np.full(spec.n_theta * spec.n_phi, np.nan)
+    for c, seg in zip(cols, np.split(rho[order], starts[1:])):
+        if seg.size >= min_pixels:
+            gt_rho[c] = np.median(seg)
+    finite = np.isfinite(gt_rho)
+    cell, ok = spec.spherical_to_index(np.where(finite, gt_rho, 0.0), 0.0, 0.0)
+    return np.where(ok & finite, cell[:, 0], -1).reshape(spec.n_theta, spec.n_phi)
 
 
 def teddy_640x480():
@@ -137,12 +243,7 @@ def speed_tables() -> None:
     left, right, gt, cam, ndisp = teddy_640x480()
     cfg = MatcherConfig(num_disparities=ndisp)
     matcher = StereoMatcher(config=cfg)
-    area = 3 * cfg.block_size**2
-    plain = cv2.StereoSGBM_create(
-        minDisparity=0, numDisparities=ndisp, blockSize=cfg.block_size, P1=cfg.p1_factor * area,
-        P2=cfg.p2_factor * area, uniquenessRatio=cfg.uniqueness_ratio, mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY,
-        speckleWindowSize=cfg.speckle_window_px, speckleRange=cfg.speckle_range_px,
-    )
+    plain = plain_sgbm(cfg, 3, cfg.uniqueness_ratio)
     t_ours, c_ours = _median_wall_cpu(lambda: matcher.compute(left, right), max(3, REPEATS // 4))
     t_plain, c_plain = _median_wall_cpu(lambda: plain.compute(left, right), max(3, REPEATS // 4))
     disp, conf = matcher.compute(left, right)
@@ -154,7 +255,7 @@ def speed_tables() -> None:
     print(f"{'method':<46}{'ms wall':>9}{'ms cpu':>9}{'1/s wall':>9}{'x wall':>8}{'x cpu':>8}")
     print(f"{'OpenCV SGBM, one pass (baseline)':<46}{t_plain * 1e3:>9.1f}{c_plain * 1e3:>9.1f}"
           f"{1 / t_plain:>9.1f}{1.0:>8.2f}{1.0:>8.2f}")
-    print(f"{'StereoMatcher.compute (2 passes + confidence)':<46}{t_ours * 1e3:>9.1f}{c_ours * 1e3:>9.1f}"
+    print(f"{'StereoMatcher.compute (1 pass + confidence)':<46}{t_ours * 1e3:>9.1f}{c_ours * 1e3:>9.1f}"
           f"{1 / t_ours:>9.1f}{t_ours / t_plain:>8.2f}{c_ours / c_plain:>8.2f}")
 
     spec = GridSpec()
@@ -214,7 +315,8 @@ def _likelihood_table(label, cam, spec, disp, conf) -> None:
 
 def main() -> None:
     print(f"bvm stereovision benchmark{' (quick)' if QUICK else ''}")
-    quality_table()
+    matched = quality_table(_scenes())
+    reliability_and_map_tables(matched)
     speed_tables()
 
 

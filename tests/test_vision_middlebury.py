@@ -6,6 +6,7 @@ percentages) the values measured when this was written; the measured values are 
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -13,8 +14,11 @@ from bvm.grid import GridSpec, cartesian_to_spherical
 from bvm.map import BVM
 from bvm.vision import MatcherConfig, StereoMatcher, VisionSensorModel, reproject_cyclopean
 from bvm.vision.calibration import sigma_min_from_reprojection
+from bvm.vision.confidence import reliability
+from bvm.vision.matcher import fit_confidence_calibration
 from bvm.vision.middlebury import (
     bad_pixel_rate,
+    bad_pixel_rate_at_density,
     load_middlebury2003,
     load_middlebury2014,
     occlusion_mask_from_gt,
@@ -22,15 +26,18 @@ from bvm.vision.middlebury import (
 )
 from bvm.datasets import data_path
 
-#: Measured (bad_valid, density) per scene with the default MatcherConfig, and the guards.
+#: Measured (bad_valid, density) per scene with the default MatcherConfig (one SGBM pass at
+#: uniqueness 20), and the guards.
 MEASURED = {
-    "ArtL": (0.077, 0.675),
-    "Motorcycle": (0.033, 0.819),
-    "Teddy": (0.027, 0.793),
-    "tsukuba": (0.019, 0.966),
-    "venus": (0.008, 0.878),
-    "teddy": (0.029, 0.790),
+    "ArtL": (0.076, 0.785),
+    "Motorcycle": (0.034, 0.892),
+    "Teddy": (0.040, 0.866),
+    "tsukuba": (0.020, 0.971),
+    "venus": (0.009, 0.929),
+    "teddy": (0.043, 0.862),
 }
+#: The confidence table was fitted on these; the others are held out.
+TUNE_SCENES = ("ArtL", "tsukuba", "venus")
 BAD_MARGIN = 0.02  # allowed rise of the bad-pixel rate (absolute)
 DENSITY_MARGIN = 0.05  # allowed drop of the density (absolute)
 #: Corner error (px) assumed for the Middlebury pairs, which ship no calibration residuals.
@@ -86,6 +93,53 @@ def test_confidence_ranks_errors(matched):
         c = conf[m]
         hi, lo = c >= np.median(c), c < np.median(c)
         assert err[hi].mean() < err[lo].mean(), scene
+
+
+def test_shipped_confidence_table_is_the_fit_on_the_tuning_scenes():
+    scenes = [_load(s) for s in TUNE_SCENES]
+    cal = fit_confidence_calibration(
+        [(sc.left, sc.right, sc.gt_disparity_px, sc.nonoccluded, _num_disparities(sc.max_disparity_px))
+         for sc in scenes])
+    np.testing.assert_allclose(cal.probability, MatcherConfig().confidence_probability, atol=2e-3)
+
+
+@pytest.mark.parametrize("scene", [s for s in MEASURED if s not in TUNE_SCENES])
+def test_confidence_is_calibrated_on_held_out_scenes(matched, scene):
+    """P(correct) agrees with the observed share of correct pixels (measured ECE 0.005-0.012)."""
+    sc, disp, conf = matched[scene]
+    m = sc.nonoccluded & np.isfinite(sc.gt_disparity_px) & np.isfinite(disp)
+    pred, obs, n, ece = reliability(conf[m], np.abs(disp[m] - sc.gt_disparity_px[m]) <= 2.0)
+    assert ece < 0.02, (scene, ece)
+    full = n > 1000
+    assert np.all(np.abs(pred[full] - obs[full]) < 0.1), (pred, obs)
+
+
+def _plain_sgbm(sc, uniqueness):
+    cfg = MatcherConfig(num_disparities=_num_disparities(sc.max_disparity_px))
+    area = 3 * cfg.block_size**2
+    sgbm = cv2.StereoSGBM_create(
+        minDisparity=0, numDisparities=cfg.num_disparities, blockSize=cfg.block_size, P1=cfg.p1_factor * area,
+        P2=cfg.p2_factor * area, disp12MaxDiff=-1, preFilterCap=cfg.pre_filter_cap, uniquenessRatio=uniqueness,
+        speckleWindowSize=cfg.speckle_window_px, speckleRange=cfg.speckle_range_px,
+        mode=cv2.STEREO_SGBM_MODE_SGBM_3WAY)
+    raw = sgbm.compute(sc.left, sc.right)
+    return np.where(raw >= 0, raw / 16.0, np.nan)
+
+
+@pytest.mark.parametrize("scene", list(MEASURED))
+def test_no_worse_than_one_plain_sgbm_pass_at_matched_density(matched, scene):
+    """Issue 14's target: at the density of one plain SGBM pass (uniqueness u = ours, +10, +20,
+    +30), our most confident pixels are bad no more often (measured ratios 0.23-1.00)."""
+    sc, disp, conf = matched[scene]
+    own = bad_pixel_rate(disp, sc.gt_disparity_px, sc.nonoccluded)["density"]
+    u0 = MatcherConfig().uniqueness_ratio
+    for u in (u0, u0 + 10, u0 + 20, u0 + 30):
+        plain = bad_pixel_rate(_plain_sgbm(sc, u), sc.gt_disparity_px, sc.nonoccluded)
+        density = min(own, plain["density"])
+        ours = bad_pixel_rate_at_density(disp, conf, sc.gt_disparity_px, sc.nonoccluded, density=density)
+        # At u0 the two are the same pass, but for the texture gate (density lower by < 0.2 %).
+        slack = 1.003 if u == u0 else 1.0
+        assert ours <= plain["bad_valid"] * slack, (scene, u, ours, plain)
 
 
 def test_occlusion_mask_from_gt_agrees_with_middlebury():

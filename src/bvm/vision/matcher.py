@@ -1,36 +1,38 @@
-"""Dense stereo matching with a per-pixel confidence (OpenCV semi-global matching).
+"""Dense stereo matching with a per-pixel probability of a correct disparity (OpenCV SGBM).
 
-:class:`StereoMatcher` runs OpenCV's SGBM twice, left-to-right and right-to-left (the latter on
-the mirrored pair), and returns the left disparity map with a confidence ``lambda`` in [0, 1]:
-
-``lambda = c_LR * c_smooth * c_support``, where, over a ``confidence_window_px`` square window:
-
-- ``c_LR = 1 - |d_L(x) - d_R(x - d_L(x))| / lr_max_diff_px`` is the left-right consistency: 1
-  when both matchings agree, falling linearly to 0 at ``lr_max_diff_px``; pixels that disagree
-  by more are invalid (occlusions, mismatches).
-- ``c_smooth = 1 / (1 + var_w(d) / smoothness_scale_px^2)``, with ``var_w(d)`` the variance of
-  the valid disparities in the window: low near depth discontinuities (where SGBM's errors
-  concentrate: edge fattening) and on noisy, ambiguous matches.
-- ``c_support`` = the share of valid pixels in the window: isolated survivors of the checks
-  are unreliable.
+:class:`StereoMatcher` runs OpenCV's semi-global matching **once** (left image as reference) and
+returns the disparity map with a confidence in [0, 1]: the probability that the disparity is
+within 2 px of the truth, ``P(correct)``, from the local consistency of the map
+(``c_smooth * c_support`` over a ``confidence_window_px`` window, :mod:`bvm.vision.confidence`)
+through a monotone calibration table (``MatcherConfig.confidence_probability``) fitted on the
+Middlebury scenes ArtL, tsukuba and venus (:func:`fit_confidence_calibration`; ``make bench``
+shows its reliability curve on the held-out Motorcycle and both Teddys).
 
 Pixels whose matching block is flat (RMS horizontal gradient below ``min_texture``, grey
-levels per pixel: no information to match at all) are invalid. SGBM's own uniqueness test (``uniqueness_ratio``: the best matching cost must beat the second
-best by that percentage) and speckle filter remove ambiguous pixels first; every invalid pixel
-gets disparity NaN and confidence exactly 0. (A texture term, the local intensity gradient, was
-tried and rejected: on the Middlebury pairs it *anti*-correlates with errors, since SGBM fills
-textureless areas well and errs at depth edges, which are strongly textured.)
+levels per pixel: no information to match at all) are invalid. SGBM's own uniqueness test
+(``uniqueness_ratio``: the best matching cost must beat the second best by that percentage) and
+speckle filter remove ambiguous pixels first; every invalid pixel gets disparity NaN and
+confidence exactly 0.
+
+Why one pass (measured by ``benchmarks/bench_vision.py``, issue 14): the previous matcher ran
+SGBM a second time on the mirrored pair for a left-right consistency check. That doubled the
+matching time, and at matched density its disparities were no better than one pass with a
+higher uniqueness ratio. Ranking one pass's pixels by local consistency is better than both at
+every density on the six shipped scenes, so the time went and the confidence stayed.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, replace
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["MatcherConfig", "StereoMatcher", "MATCHER_MODES"]
+from bvm.vision.confidence import CORRECT_THRESHOLD_PX, ConfidenceCalibration, local_consistency
+
+__all__ = ["MatcherConfig", "StereoMatcher", "MATCHER_MODES", "CONFIDENCE_KNOTS", "fit_confidence_calibration"]
 
 #: SGBM variants of OpenCV (name -> cv2 constant).
 MATCHER_MODES: dict[str, int] = {
@@ -43,6 +45,12 @@ MATCHER_MODES: dict[str, int] = {
 _SGBM_FIXED_POINT = 16.0
 #: The 3x3 Sobel x-derivative of a unit ramp (1 grey level per pixel) is 8.
 _SOBEL_GAIN = 8.0
+#: Raw local-consistency scores at which the calibration table gives P(correct).
+CONFIDENCE_KNOTS: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
+#: P(correct) at CONFIDENCE_KNOTS, fitted on Middlebury ArtL, tsukuba, venus with the defaults
+#: below (``fit_confidence_calibration``; tests/test_vision_middlebury.py refits and compares).
+DEFAULT_CONFIDENCE_PROBABILITY: tuple[float, ...] = (0.639, 0.654, 0.732, 0.781, 0.781, 0.814, 0.894, 0.894, 0.934, 0.973,
+                                                    0.995)
 
 
 @dataclass(frozen=True)
@@ -58,7 +66,9 @@ class MatcherConfig:
     p1_factor, p2_factor : int
         SGBM smoothness penalties ``P = factor * channels * block_size^2``; ``p2 > p1``.
     uniqueness_ratio : int
-        SGBM uniqueness margin in percent (0 disables it).
+        SGBM uniqueness margin in percent (0 disables it). 20: chosen on the tuning scenes, where
+        one pass at 10 ranked by confidence down to the density of a pass at 20 was worse
+        than that pass (tsukuba 1.03x), and below it better (``make bench``).
     speckle_window_px, speckle_range_px : int
         Speckle filter: blobs smaller than the window (pixels) varying by more than the range are
         removed; window 0 disables it.
@@ -66,8 +76,6 @@ class MatcherConfig:
         SGBM prefilter clip (grey levels).
     mode : str
         One of ``MATCHER_MODES``: ``"sgbm"``, ``"sgbm_3way"``, ``"hh"``, ``"hh4"``.
-    lr_max_diff_px : float
-        Left-right consistency threshold in pixels, > 0.
     smoothness_scale_px : float
         Local disparity standard deviation (px) at which ``c_smooth`` is one half, > 0.
     confidence_window_px : int
@@ -75,6 +83,9 @@ class MatcherConfig:
     min_texture : float
         RMS horizontal gradient (grey levels per pixel) over the block below which a pixel is
         invalid, >= 0 (0 disables the gate).
+    confidence_probability : tuple of float
+        ``P(correct)`` at the raw scores ``CONFIDENCE_KNOTS`` (0, 0.1, ..., 1): the calibration
+        table (non-decreasing, in (0, 1]); the default is the fit of :func:`fit_confidence_calibration`.
     """
 
     num_disparities: int = 64
@@ -82,15 +93,15 @@ class MatcherConfig:
     block_size: int = 5
     p1_factor: int = 8
     p2_factor: int = 32
-    uniqueness_ratio: int = 10
+    uniqueness_ratio: int = 20
     speckle_window_px: int = 100
     speckle_range_px: int = 2
     pre_filter_cap: int = 63
     mode: str = "sgbm_3way"
-    lr_max_diff_px: float = 1.5
     smoothness_scale_px: float = 1.0
     confidence_window_px: int = 5
     min_texture: float = 0.2
+    confidence_probability: tuple[float, ...] = DEFAULT_CONFIDENCE_PROBABILITY
 
     def __post_init__(self) -> None:
         if self.num_disparities < 16 or self.num_disparities % 16:
@@ -107,8 +118,6 @@ class MatcherConfig:
             raise ValueError("speckle_window_px and speckle_range_px must be >= 0")
         if not 1 <= self.pre_filter_cap <= 63:
             raise ValueError(f"pre_filter_cap must be in 1..63, got {self.pre_filter_cap}")
-        if not self.lr_max_diff_px > 0:
-            raise ValueError(f"lr_max_diff_px must be > 0 pixels, got {self.lr_max_diff_px}")
         if not self.smoothness_scale_px > 0:
             raise ValueError(f"smoothness_scale_px must be > 0 pixels, got {self.smoothness_scale_px}")
         if not self.min_texture >= 0:
@@ -116,12 +125,25 @@ class MatcherConfig:
         w = self.confidence_window_px
         if isinstance(w, bool) or not isinstance(w, int) or w < 1 or w % 2 == 0:
             raise ValueError(f"confidence_window_px must be an odd integer >= 1, got {w!r}")
+        object.__setattr__(self, "confidence_probability", tuple(float(v) for v in self.confidence_probability))
+        if len(self.confidence_probability) != len(CONFIDENCE_KNOTS):
+            raise ValueError(f"confidence_probability must give {len(CONFIDENCE_KNOTS)} values (at raw scores "
+                             f"{CONFIDENCE_KNOTS}), got {len(self.confidence_probability)}")
+        self.calibration  # validates the table
+
+    @property
+    def calibration(self) -> ConfidenceCalibration:
+        """The raw score -> ``P(correct)`` map."""
+        return ConfidenceCalibration(knots=CONFIDENCE_KNOTS, probability=self.confidence_probability)
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "MatcherConfig":
+        d = dict(d)
+        if "confidence_probability" in d:
+            d["confidence_probability"] = tuple(d["confidence_probability"])  # type: ignore[arg-type]
         return cls(**d)  # type: ignore[arg-type]
 
 
@@ -148,7 +170,7 @@ def _check_images(left: NDArray, right: NDArray, min_width: int) -> None:
 
 
 class StereoMatcher:
-    """Semi-global matching with a left-right consistency and local smoothness confidence.
+    """One pass of semi-global matching with a calibrated per-pixel ``P(correct)`` (module doc).
 
     >>> rng = np.random.default_rng(0)
     >>> right = (rng.random((40, 96)) * 255).astype(np.uint8)
@@ -162,6 +184,7 @@ class StereoMatcher:
         if not isinstance(config, MatcherConfig):
             raise TypeError(f"config must be a MatcherConfig, got {type(config).__name__}")
         self.config = config
+        self._calibration = config.calibration
 
     def _sgbm(self, channels: int) -> cv2.StereoSGBM:
         c = self.config
@@ -175,58 +198,47 @@ class StereoMatcher:
         )
 
     def compute(
-        self, left: NDArray[np.uint8], right: NDArray[np.uint8]
+        self, left: NDArray[np.uint8], right: NDArray[np.uint8], *, calibrated: bool = True
     ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """Disparity (px, float32, NaN = invalid) and confidence (float32 in [0, 1], 0 = invalid).
 
-        ``left`` and ``right`` are a rectified pair, uint8, (H, W) or (H, W, 3), same size.
+        ``left`` and ``right`` are a rectified pair, uint8, (H, W) or (H, W, 3), same size. The
+        confidence is ``P(correct)`` (module doc), or the raw local-consistency score with
+        ``calibrated=False`` (what :func:`fit_confidence_calibration` fits).
         """
         c = self.config
         _check_images(left, right, c.min_disparity_px + c.num_disparities)
         channels = 1 if left.ndim == 2 else left.shape[2]
-        sgbm = self._sgbm(channels)
-        invalid_raw = (c.min_disparity_px - 1) * _SGBM_FIXED_POINT
-        d_left = sgbm.compute(left, right).astype(np.float32)
-        # Right-image disparities: match the mirrored pair (right becomes the reference).
-        d_right = np.fliplr(
-            sgbm.compute(np.ascontiguousarray(np.fliplr(right)), np.ascontiguousarray(np.fliplr(left)))
-        ).astype(np.float32)
-        valid_l = d_left > invalid_raw
-        valid_r = d_right > invalid_raw
-        dl = d_left / _SGBM_FIXED_POINT
-        dr = np.where(valid_r, d_right / _SGBM_FIXED_POINT, np.nan)
-
-        h, w = dl.shape
-        xr = np.rint(np.arange(w, dtype=np.float32)[None, :] - np.where(valid_l, dl, 0.0)).astype(np.int64)
-        inside = valid_l & (xr >= 0) & (xr < w)
-        rows = np.broadcast_to(np.arange(h)[:, None], (h, w))
-        d_back = np.full((h, w), np.nan, dtype=np.float32)
-        d_back[inside] = dr[rows[inside], xr[inside]]
-        with np.errstate(invalid="ignore"):
-            lr_diff = np.abs(dl - d_back)
-            c_lr = 1.0 - lr_diff / np.float32(c.lr_max_diff_px)
-        ok = inside & np.isfinite(c_lr) & (c_lr > 0)
+        raw = self._sgbm(channels).compute(left, right)
+        ok = raw > (c.min_disparity_px - 1) * _SGBM_FIXED_POINT
         if c.min_texture > 0:
             grey = left if left.ndim == 2 else cv2.cvtColor(left, cv2.COLOR_BGR2GRAY)
             gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0, ksize=3) / np.float32(_SOBEL_GAIN)
             g2 = cv2.boxFilter(gx * gx, cv2.CV_32F, (c.block_size, c.block_size))
             ok &= g2 >= np.float32(c.min_texture**2)
-
-        # Local statistics of the surviving disparities over the window.
-        win = (c.confidence_window_px, c.confidence_window_px)
-        okf = ok.astype(np.float32)
-        dz = np.where(ok, dl, 0.0).astype(np.float32)
-        n = cv2.boxFilter(okf, cv2.CV_32F, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
-        s1 = cv2.boxFilter(dz, cv2.CV_32F, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
-        s2 = cv2.boxFilter(dz * dz, cv2.CV_32F, win, normalize=False, borderType=cv2.BORDER_CONSTANT)
-        n_safe = np.maximum(n, 1.0)
-        mean = s1 / n_safe
-        var = np.maximum(s2 / n_safe - mean * mean, 0.0)
-        c_smooth = 1.0 / (1.0 + var / np.float32(c.smoothness_scale_px**2))
-        c_support = n / np.float32(win[0] * win[1])
-
-        conf = np.where(ok, c_lr * c_smooth * c_support, 0.0).astype(np.float32)
-        ok &= conf > 0
-        disparity = np.where(ok, dl, np.nan).astype(np.float32)
-        conf[~ok] = 0.0
+        disparity = np.where(ok, raw.astype(np.float32) / np.float32(_SGBM_FIXED_POINT), np.nan).astype(np.float32)
+        score = local_consistency(disparity, window_px=c.confidence_window_px,
+                                  smoothness_scale_px=c.smoothness_scale_px)
+        conf = self._calibration(score) if calibrated else score
         return disparity, np.clip(conf, 0.0, 1.0)
+
+
+def fit_confidence_calibration(
+    pairs: Sequence[tuple[NDArray[np.uint8], NDArray[np.uint8], NDArray[np.floating], NDArray[np.bool_], int]],
+    *,
+    config: MatcherConfig = MatcherConfig(),
+) -> ConfidenceCalibration:
+    """Fit the raw score -> ``P(correct)`` table on pairs with ground truth.
+
+    ``pairs``: ``(left, right, gt_disparity_px (NaN = unknown), mask, num_disparities)`` with
+    ``mask`` the pixels to score (e.g. non-occluded); each pair is matched with ``config`` and
+    its own disparity range. A pixel is correct when ``|d - gt| <= 2 px``.
+    """
+    scores, correct = [], []
+    for left, right, gt, mask, n_disp in pairs:
+        matcher = StereoMatcher(config=replace(config, num_disparities=int(n_disp)))
+        d, s = matcher.compute(left, right, calibrated=False)
+        m = mask & np.isfinite(gt) & np.isfinite(d)
+        scores.append(s[m])
+        correct.append(np.abs(d[m] - gt[m]) <= CORRECT_THRESHOLD_PX)
+    return ConfidenceCalibration.fit(np.concatenate(scores), np.concatenate(correct), knots=CONFIDENCE_KNOTS)

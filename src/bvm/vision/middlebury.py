@@ -24,6 +24,7 @@ __all__ = [
     "load_middlebury2003",
     "occlusion_mask_from_gt",
     "bad_pixel_rate",
+    "bad_pixel_rate_at_density",
     "MIDDLEBURY2014_SCENES",
     "MIDDLEBURY2003_SCENES",
 ]
@@ -159,3 +160,32 @@ def bad_pixel_rate(
         "density": n_est / n,
         "bad_all": float((bad.sum() + (n - n_est)) / n),
     }
+
+
+def bad_pixel_rate_at_density(
+    disparity_px: NDArray[np.floating],
+    confidence: NDArray[np.floating],
+    gt_disparity_px: NDArray[np.floating],
+    mask: NDArray[np.bool_],
+    *,
+    density: float,
+    threshold_px: float = BAD_THRESHOLD_PX,
+) -> float:
+    """``bad_valid`` of the most confident pixels that make up ``density`` of the masked pixels.
+
+    The matched-density comparison of two matchers: keep, in order of decreasing confidence
+    (ties in image order), as many pixels as a share ``density`` of the pixels with ground
+    truth in ``mask``. ``density`` must not exceed the map's own density.
+    """
+    d = np.asarray(disparity_px, dtype=np.float64)
+    gt = np.asarray(gt_disparity_px, dtype=np.float64)
+    m = mask & np.isfinite(gt)
+    n = int(m.sum())
+    est = m & np.isfinite(d)
+    k = int(round(density * n))
+    if not 0 < k <= int(est.sum()):
+        raise ValueError(f"density {density:.3f} is outside (0, {est.sum() / max(n, 1):.3f}] (the map's own density)")
+    c = np.asarray(confidence, dtype=np.float64)[est]
+    err = np.abs(d[est] - gt[est]) > threshold_px
+    order = np.argsort(-c, kind="stable")[:k]
+    return float(err[order].mean())
