@@ -18,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "bvm.commands.run",
     "bvm.commands.grid_info",
     "bvm.commands.calibrate_stereo",
+    "bvm.commands.calibrate_imu_camera",
     "bvm.commands.calibrate_audio",
 )
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -35,7 +36,8 @@ class VestibularEgomotion:
         Any object with ``update(gyro_rad_s, accel_m_s2, dt_s)`` returning an estimate with
         ``orientation`` (quaternion ``[w, x, y, z]``) and ``initialized``.
     R_head_imu : (3, 3) array
-        IMU-to-head mounting rotation (``bvm.vestibular.rotation_increment``).
+        IMU-to-head mounting rotation (``bvm.vestibular.rotation_increment``); from a
+        calibration file with :meth:`from_calibration`.
     imu_on_head : bool
         True when the IMU turns with the pan/tilt joints (then their motion is removed).
     """
@@ -47,6 +49,14 @@ class VestibularEgomotion:
         self._t_last: float | None = None
         self._q_step: NDArray[np.float64] | None = None
         self._R_EH_step: NDArray[np.float64] | None = None
+
+    @classmethod
+    def from_calibration(cls, vestibular: Any, path: str | Path, *, imu_on_head: bool = True) -> "VestibularEgomotion":
+        """The adapter with ``R_head_imu`` from a ``bvm calibrate-imu-camera`` result file
+        (:func:`bvm.vision.imu_camera.load_imu_camera_calibration`)."""
+        from bvm.vision.imu_camera import load_imu_camera_calibration
+
+        return cls(vestibular, R_head_imu=load_imu_camera_calibration(path), imu_on_head=imu_on_head)
 
     def increment(self, samples: Sequence[InertialSample], *, R_EH: NDArray[np.float64]) -> tuple[float, float]:
         from bvm.vestibular import rotation_increment
