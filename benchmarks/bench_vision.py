@@ -13,6 +13,10 @@ Run: ``python benchmarks/bench_vision.py`` (``BVM_BENCH_QUICK=1`` for a short ru
    bin and the expected calibration error (ECE), per scene; and the **map at equal density**:
    the same disparities into the vision model with the calibrated confidence vs a constant one
    (every pixel the scene's mean P), scored against the ground-truth column distances.
+   The same in the simulator, along a fixed gaze path (the same views for every matcher, no
+   policy feedback): the map after 18 (quick: 9) one-second fixations, scored against the
+   scene's true occupancy (precision, surface recall, free-space accuracy of
+   ``bvm.experiment.metrics.occupancy_scores``).
 3. **Matching speed** at 640 x 480 (Teddy, scaled by 640/450 and cropped to 480 rows):
    ``StereoMatcher.compute`` (one SGBM pass + confidence) against one plain OpenCV SGBM pass
    measured in the same run.
@@ -191,6 +195,87 @@ def gt_column_cells(sc, spec: GridSpec, min_pixels: int = 5):
     return np.where(ok & finite, cell[:, 0], -1).reshape(spec.n_theta, spec.n_phi)
 
 
+#: Fixed gaze path of the simulator comparison: pan (deg) x tilt (deg), one second each.
+PATH_PAN_DEG = (-60.0, -45.0, -30.0, -15.0, 0.0, 15.0, 30.0, 45.0, 60.0)
+PATH_TILT_DEG = (-10.0,) if QUICK else (-10.0, 10.0)
+
+
+class _ConstantConfidence:
+    """A matcher's disparities with one confidence for every valid pixel (equal density)."""
+
+    def __init__(self, matcher, value: float) -> None:
+        self.matcher, self.value = matcher, np.float32(value)
+
+    def compute(self, left, right):
+        d, c = self.matcher.compute(left, right)
+        return d, np.where(c > 0, self.value, np.float32(0.0)).astype(np.float32)
+
+
+class _PlainSgbm:
+    """One plain OpenCV SGBM pass at ``uniqueness`` with a constant confidence."""
+
+    def __init__(self, cfg: MatcherConfig, uniqueness: int, value: float) -> None:
+        self.cfg, self.u, self.value = cfg, uniqueness, np.float32(value)
+
+    def compute(self, left, right):
+        d = _plain_disparity(self.cfg, left, right, self.u)
+        return d, np.where(np.isfinite(d), self.value, np.float32(0.0)).astype(np.float32)
+
+
+def simulated_map_table() -> None:
+    from bvm.exploration import observed_columns
+    from bvm.experiment import ExperimentConfig
+    from bvm.experiment.metrics import OCCUPIED_THRESHOLD, occupancy_scores
+    from bvm.experiment.models import matcher_config, vision_config
+    from bvm.experiment.runner import resolve_scenario
+    from bvm.map import BVM
+    from bvm.sim.simulator import Simulator
+
+    scenario = resolve_scenario("single_speaker")
+    ecfg = ExperimentConfig()
+    camera = scenario.sim.camera.with_resolution(ecfg.image_width_px, ecfg.image_height_px)
+    spec = GridSpec()
+    steps_per_fixation = int(round(ecfg.rate_hz))
+    vision_every = int(round(ecfg.rate_hz / ecfg.vision_rate_hz))
+
+    def run(make):
+        sim = Simulator(scenario, seed=ecfg.seed, camera=camera)
+        mcfg = matcher_config(spec, sim.stereo_camera)
+        matcher = make(mcfg)
+        model = VisionSensorModel.from_config(spec, sim.stereo_camera, vision_config(spec, sim.stereo_camera))
+        bvm_map, seen = BVM(spec), np.zeros((spec.n_theta, spec.n_phi), bool)
+        for tilt in PATH_TILT_DEG:
+            for pan in PATH_PAN_DEG:
+                sim.command_gaze(math.radians(pan), math.radians(tilt))
+                for k in range(steps_per_fixation):
+                    sim.advance(1.0 / ecfg.rate_hz)
+                    if k % vision_every:
+                        bvm_map.predict()
+                        continue
+                    left, right, _ = sim.render_stereo()
+                    L = model.likelihood(*matcher.compute(left, right), R_EH=sim.R_EH)
+                    seen |= observed_columns(L, spec)
+                    bvm_map.step(L)
+        return occupancy_scores(bvm_map.occupancy, sim.ground_truth_occupancy(spec), seen,
+                                occupied_threshold=OCCUPIED_THRESHOLD)
+
+    n_fix = len(PATH_PAN_DEG) * len(PATH_TILT_DEG)
+    print(f"\n## Simulated map along a fixed gaze path ({n_fix} fixations of 1 s, single_speaker, "
+          f"{camera.width_px}x{camera.height_px}, vision {ecfg.vision_rate_hz:g} Hz, map {ecfg.rate_hz:g} Hz)")
+    print(f"{'matcher':<60}{'precision':>10}{'recall':>8}{'free acc':>10}{'columns':>9}")
+    p_mean = float(np.mean(MatcherConfig().confidence_probability[-3:]))
+    rows = [
+        ("StereoMatcher, P(correct)", lambda c: StereoMatcher(config=c)),
+        (f"StereoMatcher, constant confidence {p_mean:.2f} (equal density)",
+         lambda c: _ConstantConfidence(StereoMatcher(config=c), p_mean)),
+        (f"plain SGBM u=10 (denser), constant {p_mean:.2f} (baseline)", lambda c: _PlainSgbm(c, 10, p_mean)),
+    ]
+    for name, make in rows:
+        s = run(make)
+        print(f"{name:<60}{s['precision']:>10.3f}{s['surface_recall']:>8.3f}{s['free_accuracy']:>10.3f}"
+              f"{int(s['n_observed_columns']):>9}")
+
+
 def teddy_640x480():
     """Teddy (2014 quarter) scaled to 640 px wide and cropped to 480 rows: images, GT, camera."""
     sc = load_middlebury2014("Teddy")
@@ -317,6 +402,7 @@ def main() -> None:
     print(f"bvm stereovision benchmark{' (quick)' if QUICK else ''}")
     matched = quality_table(_scenes())
     reliability_and_map_tables(matched)
+    simulated_map_table()
     speed_tables()
 
 

@@ -174,8 +174,8 @@ def _gt_column_cells(sc, spec, min_pixels=5):
 #: scene -> (grid rho_min, rho_max, N) covering the scene's depths, and the guards on the share
 #: of columns within one distance cell, of free cells in front and of near-prior cells behind.
 METRIC = {
-    "Motorcycle": ((0.8, 5.0, 20), 0.92, 0.95, 0.97),  # measured 0.943, 0.978, 0.997
-    "Teddy": ((0.8, 2.5, 12), 0.93, 0.97, 0.90),  # measured 0.963, 0.995, 0.945
+    "Motorcycle": ((0.8, 5.0, 20), 0.92, 0.95, 0.97),  # measured 0.949, 0.982, 0.998
+    "Teddy": ((0.8, 2.5, 12), 0.93, 0.97, 0.90),  # measured 0.953, 0.993, 0.950
 }
 
 
@@ -199,7 +199,7 @@ def test_metric_depth_after_one_update(matched, scene):
     gt_cell = _gt_column_cells(sc, spec)
     measured = np.any(L[0] != L[1], axis=0)
     cols = (gt_cell >= 0) & measured
-    assert cols.sum() > (200 if scene == "Teddy" else 900)  # 216 and 984 columns
+    assert cols.sum() > (200 if scene == "Teddy" else 900)  # 236 and 1054 columns
     assert measured[gt_cell >= 0].mean() > 0.7  # share of GT columns the matcher measures
     best = np.argmax(occ, axis=0)
     within = np.mean(np.abs(best - gt_cell)[cols] <= 1)
