@@ -17,8 +17,8 @@ confidence exactly 0.
 Why one pass (measured by ``benchmarks/bench_vision.py``, issue 14): the previous matcher ran
 SGBM a second time on the mirrored pair for a left-right consistency check. That doubled the
 matching time, and at matched density its disparities were no better than one pass with a
-higher uniqueness ratio. Ranking one pass's pixels by local consistency is better than both at
-every density on the six shipped scenes, so the time went and the confidence stayed.
+higher uniqueness ratio. One pass ranked by local consistency is no worse than a plain pass at
+every density a higher uniqueness ratio reaches, on the six shipped scenes (docs/design.md).
 """
 
 from __future__ import annotations
