@@ -28,13 +28,12 @@ from bvm.vision.calibration import (
     StereoCalibration,
     calibrate_stereo,
     calibrate_stereo_from_corners,
-    chessboard_object_points,
-    detect_board_corners,
     error_bound_px,
     load_stereo_calibration,
     robust_sigma_px,
     sigma_min_from_reprojection,
 )
+from bvm.vision.chessboard import chessboard_object_points, detect_board_corners
 
 BOARD = (9, 6)  # inner corners
 SQUARE_M = 0.03
@@ -216,8 +215,9 @@ def test_bad_calibration_input(rendered):
     with pytest.raises(ValueError, match="pairs"):
         calibrate_stereo(lefts, rights[:2], board_size=BOARD, square_size_m=SQUARE_M)
     blank = [np.full((480, 640), 128, np.uint8)] * 3
-    with pytest.raises(ValueError, match="chessboard was found"):
-        calibrate_stereo(blank, blank, board_size=BOARD, square_size_m=SQUARE_M)
+    with pytest.raises(ValueError, match=r"chessboard was found.*l0.png: the 9x6 chessboard was not found"):
+        calibrate_stereo(blank, blank, board_size=BOARD, square_size_m=SQUARE_M,
+                         names=[(f"l{i}.png", f"r{i}.png") for i in range(3)])
     small = [cv2.resize(r, (320, 240)) for r in rights]
     names = [(f"l{i}.png", f"r{i}.png") for i in range(3)]
     with pytest.raises(ValueError, match=r"same size.*r0.png"):

@@ -2,7 +2,7 @@
 
 :func:`calibrate_stereo` finds the inner corners of a chessboard in each image pair
 (``cv2.findChessboardCorners``), refines them with ``cv2.cornerSubPix`` in a window scaled to
-the board's square size *in pixels* in that image (:func:`refinement_half_window_px`),
+the board's square size *in pixels* in that image (:mod:`bvm.vision.chessboard`),
 calibrates each camera (``cv2.calibrateCamera``), then the pair (``cv2.stereoCalibrateExtended``)
 and rectifies it (``cv2.stereoRectify`` with ``CALIB_ZERO_DISPARITY``).
 
@@ -46,28 +46,32 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
 from bvm.vision.camera import StereoCamera
+from bvm.vision.chessboard import (
+    MAX_HALF_WINDOW_PX,
+    MIN_HALF_WINDOW_PX,
+    WINDOW_SHARE_OF_SQUARE,
+    BoardCorners,
+    chessboard_object_points,
+    detect_board_corners,
+    grey_image,
+    refine_again,
+)
 
 __all__ = [
     "CalibrationConfig",
     "CornerOutlier",
     "StereoCalibration",
-    "BoardCorners",
     "calibrate_stereo",
     "calibrate_stereo_from_corners",
-    "detect_board_corners",
-    "chessboard_object_points",
     "error_bound_px",
     "load_stereo_calibration",
-    "refinement_half_window_px",
     "robust_sigma_px",
     "sigma_min_from_reprojection",
-    "corner_spacing_px",
 ]
 
-_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 1e-4)
 _STEREO_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 200, 1e-9)
 #: Fewest pairs with the board found in both images for a calibration.
 MIN_PAIRS = 3
@@ -103,9 +107,9 @@ class CalibrationConfig:
         Fix ``fx/fy`` and set tangential distortion to zero (usual for good lenses).
     """
 
-    window_share_of_square: float = 0.35
-    min_half_window_px: int = 2
-    max_half_window_px: int = 30
+    window_share_of_square: float = WINDOW_SHARE_OF_SQUARE
+    min_half_window_px: int = MIN_HALF_WINDOW_PX
+    max_half_window_px: int = MAX_HALF_WINDOW_PX
     outlier_sigmas: float = 5.0
     min_outlier_px: float = 0.5
     max_rounds: int = 3
@@ -195,92 +199,6 @@ def sigma_min_from_reprojection(
     if not (math.isfinite(rho_m) and rho_m > 0):
         raise ValueError(f"rho_m must be > 0 metres, got {rho_m!r}")
     return rho_m**2 * _DISPARITY_ERROR_GAIN * e / (camera.focal_px * camera.baseline_m)
-
-
-def chessboard_object_points(board_size: tuple[int, int], square_size_m: float) -> NDArray[np.float32]:
-    """``(cols * rows, 3)`` inner-corner coordinates on the board plane (Z = 0), metres, row-major."""
-    cols, rows = board_size
-    if cols < 2 or rows < 2:
-        raise ValueError(f"board_size must count at least 2x2 inner corners, got {board_size}")
-    if not (math.isfinite(square_size_m) and square_size_m > 0):
-        raise ValueError(f"square_size_m must be > 0 metres, got {square_size_m}")
-    grid = np.mgrid[0:cols, 0:rows].T.reshape(-1, 2).astype(np.float32)
-    return np.hstack([grid * np.float32(square_size_m), np.zeros((grid.shape[0], 1), np.float32)])
-
-
-def corner_spacing_px(corners: NDArray[np.floating], board_size: tuple[int, int]) -> NDArray[np.float64]:
-    """``(n,)`` distance in pixels from each inner corner to its nearest grid neighbour (up, down,
-    left or right): the local square size, shortened where the board is foreshortened.
-
-    >>> c = chessboard_object_points((4, 3), 1.0)[:, :2] * np.array([30.0, 20.0], np.float32)
-    >>> corner_spacing_px(c, (4, 3)).tolist()[:4]
-    [20.0, 20.0, 20.0, 20.0]
-    """
-    cols, rows = board_size
-    p = np.asarray(corners, dtype=np.float64).reshape(rows, cols, 2)
-    near = np.full((rows, cols), np.inf)
-    dv = np.linalg.norm(np.diff(p, axis=0), axis=-1)  # (rows - 1, cols)
-    dh = np.linalg.norm(np.diff(p, axis=1), axis=-1)  # (rows, cols - 1)
-    near[:-1] = np.minimum(near[:-1], dv)
-    near[1:] = np.minimum(near[1:], dv)
-    near[:, :-1] = np.minimum(near[:, :-1], dh)
-    near[:, 1:] = np.minimum(near[:, 1:], dh)
-    return near.ravel()
-
-
-def refinement_half_window_px(spacing_px: ArrayLike, config: CalibrationConfig) -> NDArray[np.int64]:
-    """``cornerSubPix`` half windows (px) for corners whose nearest neighbours are ``spacing_px`` away:
-    ``window_share_of_square`` of it, so the window holds the corner's own four edges and no
-    neighbouring corner or board edge, within ``[min_half_window_px, max_half_window_px]``.
-
-    >>> refinement_half_window_px([40.0, 4.0, 200.0], CalibrationConfig()).tolist()
-    [14, 2, 30]
-    """
-    w = np.floor(config.window_share_of_square * np.asarray(spacing_px, dtype=np.float64)).astype(np.int64)
-    return np.clip(w, config.min_half_window_px, config.max_half_window_px)
-
-
-def _refine(grey: NDArray[np.uint8], corners: NDArray[np.floating], half_windows: NDArray[np.int64]
-            ) -> NDArray[np.float32]:
-    """``cornerSubPix`` of each corner in its own half window (one call per distinct window)."""
-    pts = np.ascontiguousarray(corners, np.float32).reshape(-1, 2).copy()
-    for w in np.unique(half_windows):
-        sel = np.flatnonzero(half_windows == w)
-        pts[sel] = cv2.cornerSubPix(grey, pts[sel].reshape(-1, 1, 2).copy(), (int(w), int(w)), (-1, -1),
-                                    _SUBPIX_CRITERIA).reshape(-1, 2)
-    return pts
-
-
-@dataclass(frozen=True)
-class BoardCorners:
-    """Corners of one image: ``(n, 2)`` float32 pixels (row-major board order) and the ``(n,)``
-    refinement half windows used (pixels)."""
-
-    corners: NDArray[np.float32]
-    half_windows_px: NDArray[np.int64]
-
-
-def _grey(img: object, name: str) -> NDArray[np.uint8]:
-    if img is None:
-        raise ValueError(f"{name}: the image could not be read (missing, empty or not an image file)")
-    if not isinstance(img, np.ndarray) or img.dtype != np.uint8 or img.ndim not in (2, 3) or img.size == 0:
-        desc = f"{img.dtype} {img.shape}" if isinstance(img, np.ndarray) else type(img).__name__
-        raise ValueError(f"{name}: calibration images must be uint8 (H, W) or (H, W, 3) arrays, got {desc}")
-    return img if img.ndim == 2 else cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
-
-
-def detect_board_corners(
-    grey: NDArray[np.uint8], board_size: tuple[int, int], *, config: CalibrationConfig = CalibrationConfig()
-) -> BoardCorners | None:
-    """The board's inner corners in one grey image, refined in a window scaled to its squares; None if not found."""
-    found, corners = cv2.findChessboardCorners(
-        grey, board_size, flags=cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-    )
-    if not found:
-        return None
-    corners = corners.reshape(-1, 2)
-    w = refinement_half_window_px(corner_spacing_px(corners, board_size), config)
-    return BoardCorners(_refine(grey, corners, w), w)
 
 
 @dataclass(frozen=True)
@@ -478,16 +396,22 @@ def calibrate_stereo(
     if len(left_images) != len(right_images):
         raise ValueError(f"got {len(left_images)} left and {len(right_images)} right images; pass pairs")
     names = _check_names(names, len(left_images))
-    greys_l = [_grey(img, names[i][0]) for i, img in enumerate(left_images)]
-    greys_r = [_grey(img, names[i][1]) for i, img in enumerate(right_images)]
+    greys_l = [grey_image(img, names[i][0]) for i, img in enumerate(left_images)]
+    greys_r = [grey_image(img, names[i][1]) for i, img in enumerate(right_images)]
     corners_l: list[BoardCorners | None] = []
     corners_r: list[BoardCorners | None] = []
     for gl, gr in zip(greys_l, greys_r):
-        cl = detect_board_corners(gl, board_size, config=config)
+        cl = _detect(gl, board_size, config)
         corners_l.append(cl)
-        corners_r.append(detect_board_corners(gr, board_size, config=config) if cl is not None else None)
+        corners_r.append(_detect(gr, board_size, config) if cl is not None else None)
     return calibrate_stereo_from_corners(greys_l, greys_r, corners_l, corners_r, board_size=board_size,
                                          square_size_m=square_size_m, config=config, names=names)
+
+
+def _detect(grey: NDArray[np.uint8], board_size: tuple[int, int], config: CalibrationConfig) -> BoardCorners | None:
+    return detect_board_corners(grey, board_size, window_share=config.window_share_of_square,
+                                min_half_window_px=config.min_half_window_px,
+                                max_half_window_px=config.max_half_window_px)
 
 
 def _check_names(names, n: int) -> list[tuple[str, str]]:
@@ -522,7 +446,7 @@ def calibrate_stereo_from_corners(
     names = _check_names(names, n)
     if n < MIN_PAIRS:
         raise ValueError(f"need at least {MIN_PAIRS} image pairs, got {n}")
-    greys = [[_grey(img, names[i][s]) for i, img in enumerate(imgs)]
+    greys = [[grey_image(img, names[i][s]) for i, img in enumerate(imgs)]
              for s, imgs in enumerate((left_images, right_images))]
     shapes = {g.shape for side in greys for g in side}
     if len(shapes) != 1:
@@ -549,7 +473,7 @@ def calibrate_stereo_from_corners(
                                  f"{board_size[0]}x{board_size[1]} board ({obj.shape[0]} expected)")
         pts[i] = [cl.corners.astype(np.float32).copy(), cr.corners.astype(np.float32).copy()]
         windows[i] = (np.asarray(cl.half_windows_px), np.asarray(cr.half_windows_px))
-    _require_pairs(pts, board_size)
+    _require_pairs(pts, board_size, dropped)
     outliers: list[CornerOutlier] = []
     fit = None
     for round_ in range(config.max_rounds + 1):
@@ -568,8 +492,8 @@ def calibrate_stereo_from_corners(
             keep_view = True
             found = []
             for s, j in bad:
-                again, ok = _refine_again(greys[s][i], fit.projections[k][s, j], int(windows[i][s][j]),
-                                          threshold, config)
+                again, ok = refine_again(greys[s][i], fit.projections[k][s, j], int(windows[i][s][j]),
+                                         threshold_px=threshold, min_half_window_px=config.min_half_window_px)
                 keep_view &= ok
                 found.append((s, j, again))
             for s, j, again in found:
@@ -586,7 +510,7 @@ def calibrate_stereo_from_corners(
                                    "refining them again"))
         if not changed:
             break
-        _require_pairs(pts, board_size, after_outliers=True)
+        _require_pairs(pts, board_size, dropped, after_outliers=True)
     assert fit is not None
     used = sorted(pts)
     R1, R2, P1, P2, Q, _, _ = cv2.stereoRectify(
@@ -613,36 +537,15 @@ def calibrate_stereo_from_corners(
     )
 
 
-def _refine_again(grey, predicted: NDArray, half_window: int, threshold: float, config: CalibrationConfig
-                  ) -> tuple[NDArray[np.float32], bool]:
-    """Refine an outlying corner again from where the fitted model puts it, in its window and
-    then in half of it (clutter or the board's edge inside the window pulls corners off).
-
-    The refinement starts from the prediction and from four points around it (a third of the
-    window away): only a real corner pulls all five starts to one point; on a flat patch the
-    starts stay where they were. Returns the corner (the mean of the five) and whether they
-    agree within ``threshold`` and lie within it of the prediction.
-    """
-    p = np.asarray(predicted, np.float64)
-    again = p.astype(np.float32)
-    for w in dict.fromkeys((half_window, max(config.min_half_window_px, half_window // 2))):
-        d = max(1.0, w / 3.0)
-        starts = (p + np.array([[0, 0], [d, d], [-d, d], [d, -d], [-d, -d]])).astype(np.float32)
-        ends = _refine(grey, starts, np.full(len(starts), w))
-        again = ends.mean(axis=0).astype(np.float32)
-        spread = float(np.linalg.norm(ends - again, axis=1).max())
-        if spread <= threshold and float(np.linalg.norm(again - p)) <= threshold:
-            return again, True
-    return again, False
-
-
-def _require_pairs(pts: dict, board_size: tuple[int, int], *, after_outliers: bool = False) -> None:
+def _require_pairs(pts: dict, board_size: tuple[int, int], dropped: list[tuple[int, str]], *,
+                   after_outliers: bool = False) -> None:
     if len(pts) >= MIN_PAIRS:
         return
+    why = "; ".join(reason for _, reason in dropped[:4]) + ("; ..." if len(dropped) > 4 else "")
     if after_outliers:
         raise ValueError(f"only {len(pts)} pairs are left after dropping views with outlying corners "
-                         f"(need {MIN_PAIRS}); see the outliers listed above and retake those views")
+                         f"(need {MIN_PAIRS}): {why}; retake those views")
     raise ValueError(
         f"the {board_size[0]}x{board_size[1]} chessboard was found in both images of only "
-        f"{len(pts)} pairs (need {MIN_PAIRS}); check board_size (inner corners) and the images"
+        f"{len(pts)} pairs (need {MIN_PAIRS}): {why}; check board_size (inner corners) and the images"
     )

@@ -54,7 +54,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from bvm.geometry import is_rotation
-from bvm.vision.calibration import chessboard_object_points, detect_board_corners
+from bvm.vision.chessboard import chessboard_object_points, detect_board_corners
 
 __all__ = [
     "IMU_CAMERA_FORMAT",
