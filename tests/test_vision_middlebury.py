@@ -129,7 +129,7 @@ def _plain_sgbm(sc, uniqueness):
 @pytest.mark.parametrize("scene", list(MEASURED))
 def test_no_worse_than_one_plain_sgbm_pass_at_matched_density(matched, scene):
     """Issue 14's target: at the density of one plain SGBM pass (uniqueness u = ours, +10, +20,
-    +30), our most confident pixels are bad no more often (measured ratios 0.23-1.00)."""
+    +30), our most confident pixels are bad no more often (measured ratios 0.21-1.00002)."""
     sc, disp, conf = matched[scene]
     own = bad_pixel_rate(disp, sc.gt_disparity_px, sc.nonoccluded)["density"]
     u0 = MatcherConfig().uniqueness_ratio
@@ -137,8 +137,8 @@ def test_no_worse_than_one_plain_sgbm_pass_at_matched_density(matched, scene):
         plain = bad_pixel_rate(_plain_sgbm(sc, u), sc.gt_disparity_px, sc.nonoccluded)
         density = min(own, plain["density"])
         ours = bad_pixel_rate_at_density(disp, conf, sc.gt_disparity_px, sc.nonoccluded, density=density)
-        # At u0 the two are the same pass, but for the texture gate (density lower by < 0.2 %).
-        slack = 1.003 if u == u0 else 1.0
+        # At u0 the two are the same pass, but for the texture gate (0.002 % of the pixels).
+        slack = 1.0001 if u == u0 else 1.0
         assert ours <= plain["bad_valid"] * slack, (scene, u, ours, plain)
 
 
@@ -175,7 +175,7 @@ def _gt_column_cells(sc, spec, min_pixels=5):
 #: of columns within one distance cell, of free cells in front and of near-prior cells behind.
 METRIC = {
     "Motorcycle": ((0.8, 5.0, 20), 0.92, 0.95, 0.97),  # measured 0.949, 0.982, 0.998
-    "Teddy": ((0.8, 2.5, 12), 0.93, 0.97, 0.90),  # measured 0.953, 0.993, 0.950
+    "Teddy": ((0.8, 2.5, 12), 0.93, 0.97, 0.90),  # measured 0.949, 0.993, 0.948
 }
 
 

@@ -8,8 +8,12 @@ through a monotone calibration table (``MatcherConfig.confidence_probability``) 
 Middlebury scenes ArtL, tsukuba and venus (:func:`fit_confidence_calibration`; ``make bench``
 shows its reliability curve on the held-out Motorcycle and both Teddys).
 
-Pixels whose matching block is flat (RMS horizontal gradient below ``min_texture``, grey
-levels per pixel: no information to match at all) are invalid. SGBM's own uniqueness test
+Pixels whose matching block is flat (RMS horizontal gradient below ``min_texture``, grey levels
+per pixel: no information to match at all, where SGBM still reports disparities) are invalid.
+The gate is set low (0.05): on the Middlebury scenes the nearly flat pixels SGBM reports are
+right slightly *more* often than the rest (a gate at 0.2 removed 0.2 % of them and raised the
+bad-pixel rate by 0.1-0.2 %; at 0.05 it removes 0.002 % on Motorcycle and none elsewhere).
+SGBM's own uniqueness test
 (``uniqueness_ratio``: the best matching cost must beat the second best by that percentage) and
 speckle filter remove ambiguous pixels first; every invalid pixel gets disparity NaN and
 confidence exactly 0.
@@ -49,7 +53,7 @@ _SOBEL_GAIN = 8.0
 CONFIDENCE_KNOTS: tuple[float, ...] = tuple(round(0.1 * i, 1) for i in range(11))
 #: P(correct) at CONFIDENCE_KNOTS, fitted on Middlebury ArtL, tsukuba, venus with the defaults
 #: below (``fit_confidence_calibration``; tests/test_vision_middlebury.py refits and compares).
-DEFAULT_CONFIDENCE_PROBABILITY: tuple[float, ...] = (0.639, 0.654, 0.732, 0.781, 0.781, 0.814, 0.894, 0.894, 0.934, 0.973,
+DEFAULT_CONFIDENCE_PROBABILITY: tuple[float, ...] = (0.639, 0.654, 0.732, 0.781, 0.781, 0.813, 0.893, 0.893, 0.932, 0.972,
                                                     0.995)
 
 
@@ -100,7 +104,7 @@ class MatcherConfig:
     mode: str = "sgbm_3way"
     smoothness_scale_px: float = 1.0
     confidence_window_px: int = 5
-    min_texture: float = 0.2
+    min_texture: float = 0.05
     confidence_probability: tuple[float, ...] = DEFAULT_CONFIDENCE_PROBABILITY
 
     def __post_init__(self) -> None:
