@@ -6,7 +6,9 @@ small grids. Nothing here is shared with ``bvm.filter``.
 Eq. (5): alpha_c(o, v_k) = sum_{A_C, O^-1} P(A_C) P(v_k | A_C) P(C | v_k A_C) P(O^-1 | A_C) P(o | O^-1)
 with P(A_C) = 1/7, P(C | v_k A_C) = 1 only for the antecedent a_k = c - v_k, P(v_k | a) and
 P(O^-1 | a) the previous marginals of the antecedent (or, with prediction="joint", the joint
-P(O^-1, v_k | a)), P(o | o') = 1 - eps if o = o' else eps, velocity noise (1 - eps_v) P + eps_v / 7.
+P(O^-1, v_k | a)), P(o | o') = 1 - eps if o = o' else eps, velocity noise (1 - eps_v) P + eps_v pi_k
+with the velocity prior pi = (p_still, (1 - p_still) / 6, ...) (uniform: p_still = 1/7), which an
+antecedent outside the grid also takes (with P(O = 1) = outside_prior), as does the decay's prior.
 Eqs. (6)-(8): beta = prod_i P(Z_i | o) alpha, normalised over the 14 values of the cell.
 """
 
@@ -21,8 +23,9 @@ VELS = [(0, 0, 0), (1, 0, 0), (-1, 0, 0), (0, 1, 0), (0, -1, 0), (0, 0, 1), (0, 
 
 
 def predict_ref(state, shape, wraps, *, eps, eps_v, outside_prior, decay=0.0, prior_occupancy=0.5,
-                prediction="marginal"):
+                prediction="marginal", p_still=1.0 / 7.0):
     R, T, P = shape
+    pi = [p_still] + [(1.0 - p_still) / 6.0] * 6
     s = np.asarray(state, dtype=np.float64)
     out = np.zeros_like(s)
     for i in range(R):
@@ -41,19 +44,19 @@ def predict_ref(state, shape, wraps, *, eps, eps_v, outside_prior, decay=0.0, pr
                         p_joint = [s[0, v, ai, aj, ak], s[1, v, ai, aj, ak]]
                     else:
                         p_occ = [1.0 - outside_prior, outside_prior]
-                        p_vel = 1.0 / 7.0
-                        p_joint = [p_occ[0] / 7.0, p_occ[1] / 7.0]
+                        p_vel = pi[v]
+                        p_joint = [p_occ[0] * pi[v], p_occ[1] * pi[v]]
                     for o in (0, 1):
                         for o_prev in (0, 1):
                             trans = (1.0 - eps) if o == o_prev else eps
                             if prediction == "marginal":
-                                term = ((1.0 - eps_v) * p_vel + eps_v / 7.0) * p_occ[o_prev]
+                                term = ((1.0 - eps_v) * p_vel + eps_v * pi[v]) * p_occ[o_prev]
                             else:
-                                term = (1.0 - eps_v) * p_joint[o_prev] + eps_v / 7.0 * p_occ[o_prev]
+                                term = (1.0 - eps_v) * p_joint[o_prev] + eps_v * pi[v] * p_occ[o_prev]
                             alpha[o, v] += (1.0 / 7.0) * term * trans
                 alpha /= alpha.sum()
                 if decay > 0:
-                    prior = np.array([[(1.0 - prior_occupancy) / 7.0] * 7, [prior_occupancy / 7.0] * 7])
+                    prior = np.array([[(1.0 - prior_occupancy) * x for x in pi], [prior_occupancy * x for x in pi]])
                     alpha = (1.0 - decay) * alpha + decay * prior
                 out[:, :, i, j, k] = alpha
     return out

@@ -32,15 +32,19 @@ FLAT = GridSpec(n_rho=1, theta_range_deg=(-180.0, 180.0), d_theta_deg=60.0,
                 phi_range_deg=(0.0, 2.0), d_phi_deg=2.0)  # one distance layer, one elevation cell
 GRIDS = {"full": FULL, "partial": PARTIAL, "flat": FLAT}
 CONFIGS = {
-    "marginal": FilterConfig(eps=0.03, eps_v=0.05, outside_prior=0.2),
-    "joint": FilterConfig(eps=0.03, eps_v=0.05, outside_prior=0.7, prediction="joint"),
-    "decay": FilterConfig(eps=0.01, eps_v=0.2, outside_prior=0.4, decay=0.05, prior_occupancy=0.3),
+    # eq. (5) as printed (uniform velocity prior) and the joint option, each with a still prior
+    "marginal": FilterConfig.paper_literal(eps=0.03, eps_v=0.05, outside_prior=0.2),
+    "marginal_still": FilterConfig(eps=0.03, eps_v=0.05, outside_prior=0.2, prediction="marginal", p_still=0.8),
+    "joint": FilterConfig(eps=0.03, eps_v=0.05, outside_prior=0.7, prediction="joint", p_still=1.0 / 7.0),
+    "joint_still": FilterConfig(eps=0.03, eps_v=0.05, outside_prior=0.7, prediction="joint", p_still=0.9),
+    "decay": FilterConfig(eps=0.01, eps_v=0.2, outside_prior=0.4, decay=0.05, prior_occupancy=0.3, p_still=0.6),
+    "default": FilterConfig(),
 }
 
 
 def _ref_kwargs(cfg: FilterConfig) -> dict:
     return dict(eps=cfg.eps, eps_v=cfg.eps_v, outside_prior=cfg.outside_prior, decay=cfg.decay,
-                prior_occupancy=cfg.prior_occupancy, prediction=cfg.prediction)
+                prior_occupancy=cfg.prior_occupancy, prediction=cfg.prediction, p_still=cfg.p_still)
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

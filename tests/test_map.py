@@ -19,13 +19,13 @@ SPEC = GridSpec(n_rho=3, rho_min=1.0, rho_max=2.0, theta_range_deg=(-180.0, 180.
                 phi_range_deg=(-10.0, 10.0), d_phi_deg=4.0)
 PARTIAL = GridSpec(n_rho=2, rho_min=1.0, rho_max=2.0, theta_range_deg=(-30.0, 30.0), d_theta_deg=10.0,
                    phi_range_deg=(0.0, 8.0), d_phi_deg=2.0)
-CFG = FilterConfig(eps=0.02, eps_v=0.05, outside_prior=0.3)
+CFG = FilterConfig(eps=0.02, eps_v=0.05, outside_prior=0.3, prediction="marginal", p_still=0.7)
 
 
 def _ref_step(ref, lik, spec=SPEC, cfg=CFG):
     alpha = predict_ref(ref, spec.shape, spec.theta_wraps, eps=cfg.eps, eps_v=cfg.eps_v,
                         outside_prior=cfg.outside_prior, decay=cfg.decay,
-                        prior_occupancy=cfg.prior_occupancy, prediction=cfg.prediction)
+                        prior_occupancy=cfg.prior_occupancy, prediction=cfg.prediction, p_still=cfg.p_still)
     return update_ref(alpha, [lik])
 
 
@@ -52,7 +52,7 @@ def test_step_and_predict_update_agree_with_reference():
 
 
 @pytest.mark.parametrize("config", [CFG, FilterConfig(eps=0.03, eps_v=0.1, outside_prior=0.6, prediction="joint",
-                                                   decay=0.02)], ids=["marginal", "joint"])
+                                                   decay=0.02, p_still=0.9)], ids=["marginal", "joint"])
 @pytest.mark.parametrize("spec", [SPEC, PARTIAL], ids=["full", "partial"])
 def test_one_pass_metrics_equal_the_functional_core(config, spec):
     """step/predict with entropy_out: same state as without, and the entropy and gain that
@@ -72,8 +72,8 @@ def test_one_pass_metrics_equal_the_functional_core(config, spec):
             lik = random_likelihood(rng, spec.shape)
             diag = with_metrics.step(lik, entropy_out=H)
             plain.step(lik)
-        # Different code (FMA contraction): a few float32 ulps of the cell's largest terms.
-        np.testing.assert_allclose(with_metrics.state, plain.state, rtol=1e-6, atol=5e-8)
+        # Different code (FMA contraction): a few float32 ulps of the cell's largest terms (< 0.5).
+        np.testing.assert_allclose(with_metrics.state, plain.state, rtol=1e-6, atol=1.2e-7)  # 2 ulps of 0.5
         H_ref, gain_ref, count_ref = bof.entropy_and_information_gain(with_metrics.state, before, backend="numpy")
         np.testing.assert_allclose(H, H_ref, atol=2e-6, rtol=0)
         assert diag.n_changed_cells == count_ref > 0

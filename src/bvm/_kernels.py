@@ -39,6 +39,7 @@ _F = np.float32
 N_VELOCITIES = 7
 N_STATES = 2 * N_VELOCITIES
 _INV7 = _F(1.0 / 7.0)
+_INV6 = _F(1.0 / 6.0)
 _ONE = _F(1.0)
 _ZERO = _F(0.0)
 _HALF = _F(0.5)
@@ -139,28 +140,29 @@ def _occ(src, N, a):
 
 
 @njit(inline="always", **_KERNEL_OPTS)
-def _alpha(src, N, v, a, m, eps, eps_v, outside, joint):
+def _alpha(src, N, v, a, m, eps, eps_v, outside, pv, joint):
     """Eq. (5) for one velocity hypothesis ``v`` with antecedent cell ``a``.
 
     ``m`` is 1 when the antecedent lies inside the grid and 0 when it lies outside (then
-    ``a`` is any valid index and the antecedent is ``P(O = 1) = outside``, velocity
-    uniform). Returns the unnormalised ``(alpha(O=0, v), alpha(O=1, v))`` without the
-    constant factor ``P(A_C) = 1/7``.
+    ``a`` is any valid index and the antecedent is ``P(O = 1) = outside`` with the velocity
+    prior). ``pv`` is the prior ``P(V = v)``, also the target of the velocity noise.
+    Returns the unnormalised ``(alpha(O=0, v), alpha(O=1, v))`` without the constant factor
+    ``P(A_C) = 1/7``.
     """
     q = m * _occ(src, N, a) + (_ONE - m) * outside
     if joint:
-        # Joint option: P(O^-1 = o', V = v | a) with velocity noise applied per o'.
-        j0 = m * src[_U(v * N + a)] + (_ONE - m) * (_ONE - outside) * _INV7
-        j1 = m * src[_U((7 + v) * N + a)] + (_ONE - m) * outside * _INV7
-        n0 = (_ONE - eps_v) * j0 + eps_v * _INV7 * (_ONE - q)
-        n1 = (_ONE - eps_v) * j1 + eps_v * _INV7 * q
+        # Joint option: (1 - eps_v) P(O^-1 = o', V = v | a) + eps_v P(V = v) P(O^-1 = o' | a).
+        j0 = m * src[_U(v * N + a)] + (_ONE - m) * (_ONE - outside) * pv
+        j1 = m * src[_U((7 + v) * N + a)] + (_ONE - m) * outside * pv
+        n0 = (_ONE - eps_v) * j0 + eps_v * pv * (_ONE - q)
+        n1 = (_ONE - eps_v) * j1 + eps_v * pv * q
         a1 = (_ONE - eps) * n1 + eps * n0
         a0 = (_ONE - eps) * n0 + eps * n1
         return a0, a1
     # Paper's eq. (5) as printed: P(v | a) * sum_o' P(O^-1 = o' | a) P(o | o'),
-    # P(v | a) = (1 - eps_v) * marginal + eps_v / 7, P(o | o') = 1 - eps if o = o' else eps.
-    w = m * (src[_U(v * N + a)] + src[_U((7 + v) * N + a)]) + (_ONE - m) * _INV7
-    w = (_ONE - eps_v) * w + eps_v * _INV7
+    # P(v | a) = (1 - eps_v) * marginal + eps_v P(V = v), P(o | o') = 1 - eps if o = o' else eps.
+    w = m * (src[_U(v * N + a)] + src[_U((7 + v) * N + a)]) + (_ONE - m) * pv
+    w = (_ONE - eps_v) * w + eps_v * pv
     qp = eps + (_ONE - eps - eps) * q
     a1 = w * qp
     return w - a1, a1
@@ -168,27 +170,30 @@ def _alpha(src, N, v, a, m, eps, eps_v, outside, joint):
 
 @njit(inline="always", **_KERNEL_OPTS)
 def _cell(src, dst, lik, H, N, n, o1, m1, o2, m2, o3, m3, o4, m4, o5, m5, o6, m6,
-          eps, eps_v, outside, decay, prior1, floor, tol, joint, fused, metrics):
+          eps, eps_v, outside, decay, prior1, pstill, floor, tol, joint, fused, metrics):
     """Predict (eq. 5, then decay) and, if ``fused``, update (eqs. 6-8) cell ``n``.
 
     ``o<k>`` is the flat index offset of the antecedent ``a_k = c - v_k`` of velocity
     hypothesis ``k`` and ``m<k>`` (1 inside, 0 outside) its mask; ``o0 = 0`` (still).
+    ``pstill`` is ``P(V = still)``; each moving hypothesis has ``(1 - pstill) / 6``.
     With ``metrics``, also writes the new state's entropy (eq. 12) to ``H[n]`` and returns
     ``(KL(new || old) if the cell changed else 0, 1 if it changed else 0)``, where it
     changed if one of its 14 probabilities moved by more than ``tol``; else ``(0, 0)``.
     """
-    b0, c0 = _alpha(src, N, 0, n, _ONE, eps, eps_v, outside, joint)
-    b1, c1 = _alpha(src, N, 1, n + o1, m1, eps, eps_v, outside, joint)
-    b2, c2 = _alpha(src, N, 2, n + o2, m2, eps, eps_v, outside, joint)
-    b3, c3 = _alpha(src, N, 3, n + o3, m3, eps, eps_v, outside, joint)
-    b4, c4 = _alpha(src, N, 4, n + o4, m4, eps, eps_v, outside, joint)
-    b5, c5 = _alpha(src, N, 5, n + o5, m5, eps, eps_v, outside, joint)
-    b6, c6 = _alpha(src, N, 6, n + o6, m6, eps, eps_v, outside, joint)
+    pmove = (_ONE - pstill) * _INV6
+    b0, c0 = _alpha(src, N, 0, n, _ONE, eps, eps_v, outside, pstill, joint)
+    b1, c1 = _alpha(src, N, 1, n + o1, m1, eps, eps_v, outside, pmove, joint)
+    b2, c2 = _alpha(src, N, 2, n + o2, m2, eps, eps_v, outside, pmove, joint)
+    b3, c3 = _alpha(src, N, 3, n + o3, m3, eps, eps_v, outside, pmove, joint)
+    b4, c4 = _alpha(src, N, 4, n + o4, m4, eps, eps_v, outside, pmove, joint)
+    b5, c5 = _alpha(src, N, 5, n + o5, m5, eps, eps_v, outside, pmove, joint)
+    b6, c6 = _alpha(src, N, 6, n + o6, m6, eps, eps_v, outside, pmove, joint)
     s = b0 + b1 + b2 + b3 + b4 + b5 + b6 + c0 + c1 + c2 + c3 + c4 + c5 + c6
-    # Normalise and relax toward the prior: (1 - decay) * alpha / s + decay * prior.
+    # Normalise and relax toward the prior P(O) P(V): (1 - decay) * alpha / s + decay * prior;
+    # d<o> is decay * P(O = o), the still hypothesis takes pstill of it, a moving one pmove.
     g = (_ONE - decay) / s
-    d0 = decay * (_ONE - prior1) * _INV7
-    d1 = decay * prior1 * _INV7
+    d0 = decay * (_ONE - prior1)
+    d1 = decay * prior1
     l0 = _ONE
     l1 = _ONE
     if fused:
@@ -198,23 +203,23 @@ def _cell(src, dst, lik, H, N, n, o1, m1, o2, m2, o3, m3, o4, m4, o5, m5, o6, m6
         r = _ONE / max(x0, x1)
         l0 = max(x0 * r, floor)
         l1 = max(x1 * r, floor)
-        t = (l0 * (b0 + b1 + b2 + b3 + b4 + b5 + b6) * g + l0 * _F(7.0) * d0
-             + l1 * (c0 + c1 + c2 + c3 + c4 + c5 + c6) * g + l1 * _F(7.0) * d1)
+        t = (l0 * (b0 + b1 + b2 + b3 + b4 + b5 + b6) * g + l0 * d0
+             + l1 * (c0 + c1 + c2 + c3 + c4 + c5 + c6) * g + l1 * d1)
         u = _ONE / t
         l0 = l0 * u
         l1 = l1 * u
     h0 = l0 * g
     h1 = l1 * g
-    e0 = l0 * d0
-    e1 = l1 * d1
-    y0 = b0 * h0 + e0
+    e0 = l0 * d0 * pmove
+    e1 = l1 * d1 * pmove
+    y0 = b0 * h0 + l0 * d0 * pstill
     y1 = b1 * h0 + e0
     y2 = b2 * h0 + e0
     y3 = b3 * h0 + e0
     y4 = b4 * h0 + e0
     y5 = b5 * h0 + e0
     y6 = b6 * h0 + e0
-    y7 = c0 * h1 + e1
+    y7 = c0 * h1 + l1 * d1 * pstill
     y8 = c1 * h1 + e1
     y9 = c2 * h1 + e1
     y10 = c3 * h1 + e1
@@ -271,7 +276,7 @@ def _metric_terms(t, p, q):
 
 
 @njit(inline="always", **_KERNEL_OPTS)
-def _sweep(src, dst, lik, H, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor, tol,
+def _sweep(src, dst, lik, H, R, T, P, wraps, eps, eps_v, outside, decay, prior1, pstill, floor, tol,
            joint, fused, metrics):
     """One pass over the grid; returns ``(sum of KL over the changed cells, their count)``
     when ``metrics`` (see :func:`_cell`), else ``(0, 0)``."""
@@ -311,17 +316,17 @@ def _sweep(src, dst, lik, H, R, T, P, wraps, eps, eps_v, outside, decay, prior1,
         # +phi (v5): antecedent k - 1; -phi (v6): k + 1; peel the two boundary cells.
         if P == 1:
             kl, ch = _cell(src, dst, lik, H, N, base, o1, m1, o2, m2, o3, m3, o4, m4, 0, _ZERO, 0, _ZERO,
-                           eps, eps_v, outside, decay, prior1, floor, tol, joint, fused, metrics)
+                           eps, eps_v, outside, decay, prior1, pstill, floor, tol, joint, fused, metrics)
         else:
             kl, ch = _cell(src, dst, lik, H, N, base, o1, m1, o2, m2, o3, m3, o4, m4, 0, _ZERO, 1, _ONE,
-                           eps, eps_v, outside, decay, prior1, floor, tol, joint, fused, metrics)
+                           eps, eps_v, outside, decay, prior1, pstill, floor, tol, joint, fused, metrics)
             for k in range(1, P - 1):
                 a, b = _cell(src, dst, lik, H, N, base + k, o1, m1, o2, m2, o3, m3, o4, m4, -1, _ONE, 1, _ONE,
-                             eps, eps_v, outside, decay, prior1, floor, tol, joint, fused, metrics)
+                             eps, eps_v, outside, decay, prior1, pstill, floor, tol, joint, fused, metrics)
                 kl += a
                 ch += b
             a, b = _cell(src, dst, lik, H, N, base + P - 1, o1, m1, o2, m2, o3, m3, o4, m4, -1, _ONE, 0, _ZERO,
-                         eps, eps_v, outside, decay, prior1, floor, tol, joint, fused, metrics)
+                         eps, eps_v, outside, decay, prior1, pstill, floor, tol, joint, fused, metrics)
             kl += a
             ch += b
         if metrics:
@@ -334,8 +339,8 @@ def _make_sweep(joint: bool, fused: bool, metrics: bool):
     """The compiled pass for one combination of the options (compile-time constants)."""
 
     @njit(parallel=True, **_KERNEL_OPTS)
-    def kernel(src, dst, lik, H, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor, tol):
-        return _sweep(src, dst, lik, H, R, T, P, wraps, eps, eps_v, outside, decay, prior1, floor, tol,
+    def kernel(src, dst, lik, H, R, T, P, wraps, eps, eps_v, outside, decay, prior1, pstill, floor, tol):
+        return _sweep(src, dst, lik, H, R, T, P, wraps, eps, eps_v, outside, decay, prior1, pstill, floor, tol,
                       joint, fused, metrics)
 
     return kernel
@@ -349,7 +354,7 @@ _NO_H = np.zeros(1, dtype=np.float32)
 def _params(config):
     return (
         _F(config.eps), _F(config.eps_v), _F(config.outside_prior),
-        _F(config.decay), _F(config.prior_occupancy),
+        _F(config.decay), _F(config.prior_occupancy), _F(config.p_still),
     )
 
 

@@ -54,6 +54,8 @@ __all__ = [
     "entropy_and_information_gain",
     "shift_state",
     "STATE_CHANGE_TOL",
+    "P_STILL_UNIFORM",
+    "velocity_prior",
 ]
 
 #: Velocity hypotheses, in state order: the displacement (d_rho, d_theta, d_phi) in cells per step.
@@ -65,6 +67,8 @@ N_VELOCITIES = len(VELOCITIES)
 STATE_CHANGE_TOL = 1e-6
 #: Largest allowed deviation of a cell's sum from 1 for a state handed in by a caller.
 STATE_SUM_TOL = 1e-4
+#: ``p_still`` of eq. (5) as printed: every velocity hypothesis equally likely a priori.
+P_STILL_UNIFORM = 1.0 / N_VELOCITIES
 _BACKENDS = ("numba", "numpy")
 _PREDICTIONS = ("marginal", "joint")
 
@@ -73,42 +77,61 @@ _PREDICTIONS = ("marginal", "joint")
 class FilterConfig:
     """Parameters of the Bayesian Occupancy Filter (defaults defined here only).
 
+    The defaults are the setting the experiments use, chosen by measurement against the
+    simulator's ground truth (docs/design.md, "Velocity prior"): a still-biased velocity prior
+    and the joint prediction, so that static evidence persists while the gaze is elsewhere.
+    :meth:`FilterConfig.paper_literal` is eq. (5) exactly as printed (uniform ``P(V)``,
+    marginal prediction), under which an unobserved occupied cell next to free space loses
+    half its evidence within a few steps.
+
     Attributes
     ----------
     eps : float
         Occupancy transition error, ``P(o | o') = 1 - eps`` if ``o = o'`` else ``eps``
-        (paper section IV-B), per step, in ``[0, 0.5)``. Default ``1e-3``: an unobserved
-        occupied cell relaxes toward 0.5 with a time constant of ``1 / (2 eps)`` = 500 steps.
+        (paper section IV-B), per step, in ``[0, 0.5)``. Default ``5e-4``: an unobserved
+        occupied cell relaxes toward 0.5 with a time constant of ``1 / (2 eps)`` = 1000 steps
+        (100 s at the experiments' 10 Hz).
     eps_v : float
-        Velocity noise, ``P(v | a) = (1 - eps_v) P_prev(v | a) + eps_v / 7``, in ``[0, 1]``.
+        Velocity noise, ``P(v | a) = (1 - eps_v) P_prev(v | a) + eps_v P(V = v)``, in ``[0, 1]``.
         Default ``1e-2``.
+    p_still : float
+        Prior probability ``P(V = still)`` of the velocity hypotheses; the six moving ones
+        share the rest equally, ``P(V = v) = (1 - p_still) / 6``. In ``(0, 1)``. Eq. (5) leaves
+        ``P(V)`` open; this prior is used, consistently, for the initial state, as the target
+        of the velocity noise ``eps_v``, for antecedents outside the grid, for the decay and for
+        cells shifted in by a rotation. Default ``0.99``; :data:`P_STILL_UNIFORM` (1/7) is the
+        uniform prior of the printed equation.
     outside_prior : float
         ``P(O = 1)`` of an antecedent outside the grid in distance or elevation (or azimuth,
-        when the range is not a full circle); its velocity is uniform. In ``[0, 1]``, default 0.5.
+        when the range is not a full circle); its velocity follows ``P(V)``. In ``[0, 1]``,
+        default 0.5.
     decay : float
         "Forgetfulness" (paper section VI): after each prediction every cell is relaxed as
         ``(1 - decay) P + decay P_prior``. In ``[0, 1]``; 0 (default) switches it off.
     prior_occupancy : float
         Uninformed prior ``P(O = 1)`` of :func:`uniform_state` and of the decay, in ``(0, 1)``.
     prediction : str
-        ``"marginal"`` (default): eq. (5) exactly as printed, the product of the antecedent's
-        previous marginals ``P(v | a) P(O^-1 | a)``; ``"joint"``: the previous joint
-        ``P(O^-1, V = v | a)`` instead (SPEC.md section 3).
+        ``"joint"`` (default): the previous joint ``P(O^-1, V = v | a)`` of the antecedent
+        (SPEC.md section 3), which keeps the occupancy of a cell tied to its own velocity;
+        ``"marginal"``: eq. (5) exactly as printed, the product of the antecedent's previous
+        marginals ``P(v | a) P(O^-1 | a)``.
     likelihood_ratio_floor : float
         Each likelihood pair is scaled to ``max = 1`` and its smaller member raised to at
         least this value, so that no single update drives a probability to exactly 0 or 1.
         In ``(0, 1]``, default ``1e-6``.
 
-    With the defaults every probability stays strictly inside (0, 1): after a prediction
-    each joint entry is at least about ``eps * eps_v / 49`` (times 1/7 of the cell's total).
+    With ``eps, eps_v > 0`` every probability stays strictly inside (0, 1): after a
+    prediction each joint entry is at least about ``eps * eps_v * min P(V)`` times the cell's
+    share of its antecedents.
     """
 
-    eps: float = 1e-3
+    eps: float = 5e-4
     eps_v: float = 1e-2
+    p_still: float = 0.99
     outside_prior: float = 0.5
     decay: float = 0.0
     prior_occupancy: float = 0.5
-    prediction: str = "marginal"
+    prediction: str = "joint"
     likelihood_ratio_floor: float = 1e-6
 
     def __post_init__(self) -> None:
@@ -121,6 +144,7 @@ class FilterConfig:
         checks = (
             ("eps", 0.0 <= self.eps < 0.5, "[0, 0.5)"),
             ("eps_v", 0.0 <= self.eps_v <= 1.0, "[0, 1]"),
+            ("p_still", 0.0 < self.p_still < 1.0, "(0, 1)"),
             ("outside_prior", 0.0 <= self.outside_prior <= 1.0, "[0, 1]"),
             ("decay", 0.0 <= self.decay <= 1.0, "[0, 1]"),
             ("prior_occupancy", 0.0 < self.prior_occupancy < 1.0, "(0, 1)"),
@@ -133,6 +157,13 @@ class FilterConfig:
             raise ValueError(
                 f"FilterConfig.prediction must be one of {_PREDICTIONS}, got {self.prediction!r}"
             )
+
+    @classmethod
+    def paper_literal(cls, **changes: float) -> "FilterConfig":
+        """Eq. (5) as printed: uniform ``P(V)`` (``p_still = 1/7``), marginal prediction, and the
+        former default ``eps = 1e-3``; ``changes`` override single fields (e.g. ``eps=0.01``)."""
+        base = {"p_still": P_STILL_UNIFORM, "prediction": "marginal", "eps": 1e-3}
+        return cls(**{**base, **changes})  # type: ignore[arg-type]
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -258,21 +289,30 @@ def combine_likelihoods(likelihoods: list[NDArray[np.float32]], *, backend: str 
 
 
 # --------------------------------------------------------------------------- the prior
+def velocity_prior(config: FilterConfig) -> NDArray[np.float64]:
+    """``P(V)`` over the 7 hypotheses in :data:`VELOCITIES` order: ``p_still`` for still and
+    ``(1 - p_still) / 6`` for each moving one.
+
+    >>> velocity_prior(FilterConfig(p_still=0.94)).round(3).tolist()
+    [0.94, 0.01, 0.01, 0.01, 0.01, 0.01, 0.01]
+    """
+    pv = np.full(N_VELOCITIES, (1.0 - config.p_still) / (N_VELOCITIES - 1))
+    pv[0] = config.p_still
+    return pv
+
+
 def uniform_state(spec: GridSpec, config: FilterConfig | None = None) -> NDArray[np.float32]:
-    """The uninformed state: ``P(O=1) = config.prior_occupancy``, velocity uniform."""
+    """The uninformed state ``P(O, V) = P(O) P(V)``: ``P(O=1) = config.prior_occupancy`` and
+    the velocity prior :func:`velocity_prior` (uniform for :meth:`FilterConfig.paper_literal`)."""
     config = FilterConfig() if config is None else config
     state = np.empty(_state_shape(spec), dtype=np.float32)
-    state[0] = (1.0 - config.prior_occupancy) / N_VELOCITIES
-    state[1] = config.prior_occupancy / N_VELOCITIES
+    state[...] = _prior_joint(config).astype(np.float32)[:, :, None, None, None]
     return state
 
 
 def _prior_joint(config: FilterConfig) -> NDArray[np.float64]:
-    """(2, 7) prior joint ``P(O, V)`` used by the decay and by outside antecedents."""
-    p = np.empty((2, N_VELOCITIES))
-    p[0] = (1.0 - config.prior_occupancy) / N_VELOCITIES
-    p[1] = config.prior_occupancy / N_VELOCITIES
-    return p
+    """(2, 7) prior joint ``P(O) P(V)`` of the initial state, the decay and shifted-in cells."""
+    return np.outer([1.0 - config.prior_occupancy, config.prior_occupancy], velocity_prior(config))
 
 
 # ----------------------------------------------------------------- NumPy reference path
@@ -302,24 +342,27 @@ def _predict_numpy(state: NDArray, spec: GridSpec, config: FilterConfig) -> NDAr
     s = state.astype(np.float64)
     eps, eps_v = config.eps, config.eps_v
     p_out = config.outside_prior
+    pv = velocity_prior(config)  # P(V = v): initial state, eps_v target, outside antecedents
     wraps = spec.theta_wraps
     q = s[1].sum(axis=0)  # P(O^-1 = 1 | a), eq. (9a) of the previous state
     alpha = np.empty_like(s)
     for v in range(N_VELOCITIES):
         q_a = _from_antecedent(q, v, wraps, p_out)
         if config.prediction == "marginal":
-            # Eq. (5): alpha(o, v) = P(A) P(v | a) sum_o' P(O^-1 = o' | a) P(o | o'), a = c - v
-            w_a = _from_antecedent(s[0, v] + s[1, v], v, wraps, 1.0 / N_VELOCITIES)
-            w_a = (1.0 - eps_v) * w_a + eps_v / N_VELOCITIES
+            # Eq. (5): alpha(o, v) = P(A) P(v | a) sum_o' P(O^-1 = o' | a) P(o | o'), a = c - v,
+            # P(v | a) = (1 - eps_v) P_prev(v | a) + eps_v P(V = v)
+            w_a = _from_antecedent(s[0, v] + s[1, v], v, wraps, pv[v])
+            w_a = (1.0 - eps_v) * w_a + eps_v * pv[v]
             q_pred = (1.0 - eps) * q_a + eps * (1.0 - q_a)
             alpha[1, v] = w_a * q_pred / N_VELOCITIES
             alpha[0, v] = w_a * (1.0 - q_pred) / N_VELOCITIES
         else:
-            # Joint option: P(v | a) P(O^-1 | a) replaced by the noisy joint P(O^-1, v | a).
-            j0 = _from_antecedent(s[0, v], v, wraps, (1.0 - p_out) / N_VELOCITIES)
-            j1 = _from_antecedent(s[1, v], v, wraps, p_out / N_VELOCITIES)
-            n0 = (1.0 - eps_v) * j0 + eps_v / N_VELOCITIES * (1.0 - q_a)
-            n1 = (1.0 - eps_v) * j1 + eps_v / N_VELOCITIES * q_a
+            # Joint option: P(v | a) P(O^-1 | a) replaced by the noisy joint
+            # (1 - eps_v) P(O^-1, v | a) + eps_v P(V = v) P(O^-1 | a).
+            j0 = _from_antecedent(s[0, v], v, wraps, (1.0 - p_out) * pv[v])
+            j1 = _from_antecedent(s[1, v], v, wraps, p_out * pv[v])
+            n0 = (1.0 - eps_v) * j0 + eps_v * pv[v] * (1.0 - q_a)
+            n1 = (1.0 - eps_v) * j1 + eps_v * pv[v] * q_a
             alpha[1, v] = ((1.0 - eps) * n1 + eps * n0) / N_VELOCITIES
             alpha[0, v] = ((1.0 - eps) * n0 + eps * n1) / N_VELOCITIES
     alpha /= alpha.sum(axis=(0, 1), keepdims=True)
@@ -351,7 +394,7 @@ def predict(state: NDArray, spec: GridSpec, config: FilterConfig | None = None, 
     """Prediction step, eq. (5) (then the optional decay); returns the normalised alpha.
 
     ``out`` (float32, same shape, must not be ``state``) receives the result if given.
-    Antecedents outside the grid take ``config.outside_prior`` with a uniform velocity.
+    Antecedents outside the grid take ``config.outside_prior`` with the velocity prior.
     """
     config = FilterConfig() if config is None else config
     _check_backend(backend)
