@@ -44,7 +44,8 @@ class PointVisionModel:
     def __init__(self, spec: GridSpec) -> None:
         self.spec = spec
 
-    def likelihood(self, disparity: np.ndarray, confidence: np.ndarray, *, R_EH: np.ndarray) -> np.ndarray:
+    def likelihood(self, disparity: np.ndarray, confidence: np.ndarray, *, R_EH: np.ndarray,
+                   occupancy: np.ndarray | None = None) -> np.ndarray:
         L = np.ones((2, *self.spec.shape), dtype=np.float32)
         p = np.asarray(R_EH) @ np.asarray(disparity, dtype=np.float64)
         idx, inside = self.spec.points_to_index(p[None])

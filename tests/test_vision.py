@@ -211,14 +211,17 @@ def test_column_measurements_against_reference():
 
 
 # -------------------------------------------------------------- eq. 10 and the occlusion model
-def test_population_code_against_scipy():
+@pytest.mark.parametrize("rho_ref", [None, 2.5])
+def test_population_code_against_scipy(rho_ref):
+    """Eq. 10; with a reference distance the depth error grows as rho_hat^2 (triangulation)."""
     rng = np.random.default_rng(5)
     edges = SPEC.rho_edges
     rho = rng.uniform(0.9, 2.8, 40)
     lam = rng.uniform(0.05, 1.0, 40)
-    P = population_code(rho, lam, edges, sigma_min_m=0.04, outlier_floor=0.02)
+    P = population_code(rho, lam, edges, sigma_min_m=0.04, outlier_floor=0.02, sigma_reference_m=rho_ref)
     for i in range(40):
-        dist = norm(loc=rho[i], scale=0.04 / lam[i])
+        sigma = 0.04 / lam[i] * (1.0 if rho_ref is None else (rho[i] / rho_ref) ** 2)
+        dist = norm(loc=rho[i], scale=sigma)
         ref = [dist.cdf(edges[1])] + [dist.cdf(edges[k + 1]) - dist.cdf(edges[k]) for k in range(1, 10)]
         ref.append(dist.sf(edges[-1]))
         ref = 0.98 * np.array(ref) + 0.02 / 11
@@ -275,6 +278,62 @@ def test_occlusion_model_against_enumeration():
             P = rng.random(n + 1)
             np.testing.assert_allclose(occlusion_likelihood(P[None], prior_occupancy=u)[:, 0],
                                        _occlusion_enumerated(P, u), rtol=1e-12)
+
+
+def _occlusion_enumerated_per_cell(P, u):
+    """As :func:`_occlusion_enumerated` with a prior u_i of its own for every other cell."""
+    n = P.shape[0] - 1
+    out = np.zeros((2, n))
+    for c in range(n):
+        others = [i for i in range(n) if i != c]
+        for o_c in (0, 1):
+            for occ in itertools.product((0, 1), repeat=n - 1):
+                cells = np.zeros(n, int)
+                cells[others] = occ
+                cells[c] = o_c
+                prior = np.prod([u[i] if o else 1 - u[i] for i, o in zip(others, occ)])
+                first = np.flatnonzero(cells)
+                out[o_c, c] += prior * P[first[0] if first.size else n]
+    return out
+
+
+def test_occlusion_model_with_per_cell_priors_against_enumeration():
+    rng = np.random.default_rng(8)
+    for n in (1, 3, 6):
+        P = rng.random((4, n + 1))
+        u = rng.uniform(0.01, 0.99, (4, n))
+        got = occlusion_likelihood(P, prior_occupancy=u)
+        want = np.stack([_occlusion_enumerated_per_cell(P[r], u[r]) for r in range(4)], axis=1)
+        np.testing.assert_allclose(got, want, rtol=1e-11)
+        # A constant array is the scalar prior.
+        np.testing.assert_allclose(occlusion_likelihood(P, prior_occupancy=np.full((4, n), 0.3)),
+                                   occlusion_likelihood(P, prior_occupancy=0.3), rtol=1e-13)
+    with pytest.raises(ValueError, match="per-cell prior_occupancy"):
+        occlusion_likelihood(np.ones((2, 4)), prior_occupancy=np.full((2, 3), 1.0))
+
+
+def test_map_prior_explains_the_reading_by_the_known_surface():
+    """A surface just behind a cell edge, with the map sure of it: the cell in front is no longer
+    pushed occupied frame after frame, and cells in front raised by another sensor are cleared."""
+    model = VisionSensorModel(SPEC, CAM, sigma_min_m=0.06, prior_occupancy=0.1)
+    k = 5
+    edge = SPEC.rho_edges[k]
+    rho = np.full((SPEC.n_theta, SPEC.n_phi), np.nan, np.float32)
+    lam = np.zeros_like(rho)
+    rho[10, 4], lam[10, 4] = edge + 0.01, 1.0  # 1 cm behind the front edge of cell k
+    ratio = lambda L: L[1, :, 10, 4] / L[0, :, 10, 4]  # noqa: E731
+    fixed = ratio(model.likelihood_from_columns(rho, lam))
+    assert fixed[k - 1] > 1.0  # the constant prior: the spill in front reads as occupied
+    occ = np.full(SPEC.shape, 0.5, np.float32)
+    occ[k, 10, 4] = 0.99
+    occ[:k - 1, 10, 4] = 0.97  # raised by audition, in front of the surface
+    known = ratio(model.likelihood_from_columns(rho, lam, occupancy=occ))
+    assert known[k - 1] < 1.0  # explained by the surface the map holds
+    assert np.all(known[:k - 1] < 0.3)  # free space in front still carved
+    assert known[k] > 1.0  # the surface itself still occupied
+    assert np.all(np.abs(np.log(known[k + 2:])) < 0.05)  # occluded: untouched
+    with pytest.raises(ValueError, match="occupancy"):
+        model.likelihood_from_columns(rho, lam, occupancy=occ[:, :, :-1])
 
 
 def test_occlusion_model_shape_free_occupied_occluded():

@@ -50,9 +50,10 @@ _CACHE_ENV = "BVM_CACHE_DIR"
 
 
 def vision_config(spec: GridSpec, camera: StereoCamera) -> VisionConfig:
-    """The vision model's options for ``camera`` on ``spec``: ``sigma_min`` at the map's reach."""
+    """The vision model's options for ``camera`` on ``spec``: ``sigma_min`` at the map's reach,
+    scaled with the square of the measured distance nearer in (``sigma_reference_m``)."""
     sigma = sigma_min_from_reprojection(camera, SIM_REPROJECTION_ERROR_PX, rho_m=spec.rho_max)
-    return VisionConfig(sigma_min_m=sigma)
+    return VisionConfig(sigma_min_m=sigma, sigma_reference_m=spec.rho_max)
 
 
 def matcher_config(spec: GridSpec, camera: StereoCamera) -> MatcherConfig:

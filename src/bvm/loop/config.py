@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 from bvm._config_io import checked_kwargs
 
-__all__ = ["LoopConfig", "MODALITIES", "FUSE_MODES", "GAZE_MODES"]
+__all__ = ["LoopConfig", "MODALITIES", "FUSE_MODES", "GAZE_MODES", "OCCLUSION_PRIORS"]
 
 #: Modalities that contribute likelihoods (the inertial stream is ``egomotion``).
 MODALITIES = ("vision", "audition")
@@ -23,6 +23,9 @@ FUSE_MODES = ("all", "latest")
 #: ``"explore"``: entropy policy plus auditory attention; ``"entropy"``: entropy only;
 #: ``"fixed"``: the head is never commanded.
 GAZE_MODES = ("explore", "entropy", "fixed")
+#: ``"map"``: the vision model integrates the occluding / occluded cells of each ray over the
+#: map's current occupancy; ``"fixed"``: over the model's constant prior (Yguel et al.).
+OCCLUSION_PRIORS = ("map", "fixed")
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,8 @@ class LoopConfig:
     min_fixation_s : float
         Dwell after each gaze shift, seconds (>= 0; 0 = none): the entropy policy holds the
         last command for its travel time plus this (see :mod:`bvm.loop.attention`).
+    occlusion_prior : {"map", "fixed"}
+        Prior occupancy of the other cells along a stereo ray (:data:`OCCLUSION_PRIORS`).
     """
 
     rate_hz: float = 10.0
@@ -64,6 +69,7 @@ class LoopConfig:
     inhibition_deg: float = 10.0
     inhibition_s: float = 5.0
     min_fixation_s: float = 0.0
+    occlusion_prior: str = "map"
 
     def __post_init__(self) -> None:
         rate = float(self.rate_hz)
@@ -78,7 +84,7 @@ class LoopConfig:
         object.__setattr__(self, "modalities", tuple(m for m in MODALITIES if m in mods))
         if not isinstance(self.egomotion, bool):
             raise TypeError(f"egomotion must be True or False, got {self.egomotion!r}")
-        for name, allowed in (("fuse", FUSE_MODES), ("gaze", GAZE_MODES)):
+        for name, allowed in (("fuse", FUSE_MODES), ("gaze", GAZE_MODES), ("occlusion_prior", OCCLUSION_PRIORS)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         for name in ("max_age_s", "inhibition_s"):

@@ -148,9 +148,15 @@ class InertialSource(Protocol):
 
 @runtime_checkable
 class VisionModel(Protocol):
-    """Stereo sensor model (eqs. 10-11): disparity + confidence -> likelihood in the map's index space."""
+    """Stereo sensor model (eqs. 10-11): disparity + confidence -> likelihood in the map's index space.
 
-    def likelihood(self, disparity: NDArray[Any], confidence: NDArray[Any], *, R_EH: NDArray[np.float64]) -> NDArray[np.float32]: ...
+    ``occupancy`` is the map's current ``P(O=1)`` (``spec.shape``), handed in when
+    ``LoopConfig.occlusion_prior == "map"``: the prior of the cells that may occlude or be
+    occluded along each ray (``bvm.vision.VisionSensorModel.likelihood``); None otherwise.
+    """
+
+    def likelihood(self, disparity: NDArray[Any], confidence: NDArray[Any], *, R_EH: NDArray[np.float64],
+                   occupancy: NDArray[np.float32] | None = None) -> NDArray[np.float32]: ...
 
 
 class SourcePosterior(Protocol):
