@@ -3,6 +3,7 @@ held-out accuracy on the KEMAR data, and the map's behaviour with the real BVM (
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -78,30 +79,67 @@ def test_likelihood_question1(model, qu, test_speech):
     assert np.array_equal(model.likelihood(quiet, SPEC), np.ones((2, *SPEC.shape), np.float32))
 
 
-def test_likelihood_against_slow_reference(model, qu, test_speech):
-    """Per cell, straight from Fig. 6 in float64 with scipy.stats, on a coarse grid and a turned head."""
+def _log_normals_slow(model, cues):
+    """log N_x(Z) - log B(Z) of every table entry x = (elevation, azimuth, distance), scipy.stats in float64."""
+    c = model.config
+    m = cues.mask
+    out = np.empty(model.ild_mean_db.shape[:3])
+    for ie in range(out.shape[0]):
+        for ja in range(out.shape[1]):
+            n_t = stats.norm.logpdf(cues.itd_s, model.itd_mean_s[ie, ja], model.itd_sd_s[ie, ja])
+            for kd in range(out.shape[2]):
+                n_c = n_t + stats.norm.logpdf(cues.ild_db[m], model.ild_mean_db[ie, ja, kd, m],
+                                              model.ild_sd_db[ie, ja, kd, m]).sum()
+                out[ie, ja, kd] = n_c + math.log(2 * c.max_itd_s) + m.sum() * math.log(2 * c.ild_range_db)
+    return out
+
+
+@pytest.mark.parametrize("density", ["mixture", "broad"])
+def test_likelihood_against_slow_reference(model, qu, test_speech, density):
+    """Per cell, straight from Fig. 6 in float64 with scipy.stats, on a coarse grid and a turned head.
+
+    ``"mixture"``: P(Z | S_C = 0) = (1/n) sum_x N_x(Z) over the n table entries; ``"broad"``: the
+    uniform densities. Cells more than 30 deg of head elevation from the (horizontal) calibration: 1.
+    """
     spec = GridSpec(n_rho=2, d_theta_deg=30.0, d_phi_deg=30.0)
     R = head_rotation(math.radians(25.0), math.radians(10.0))
-    cues = _cues(model, qu, test_speech, -60.0)
-    L = model.likelihood(cues, spec, R_EH=R).astype(np.float64)
-    c = model.config
-    lrr = np.log(model.distance_m)
+    mdl = dataclasses.replace(model, config=dataclasses.replace(model.config, no_source_density=density))
+    cues = _cues(mdl, qu, test_speech, -60.0)
+    L = mdl.likelihood(cues, spec, R_EH=R).astype(np.float64)
+    c = mdl.config
+    table = _log_normals_slow(mdl, cues)
+    if density == "mixture":
+        table = table - np.log(np.mean(np.exp(table - table.max()))) - table.max()
+    lrr = np.log(mdl.distance_m)
+    n_flat = 0
     for i, rho in enumerate(spec.rho_centers):
         for j, th in enumerate(spec.theta_centers):
             for k, ph in enumerate(spec.phi_centers):
                 d_h = R.T @ angles_to_direction(th, ph)
-                th_h, _ = direction_to_angles(d_h)
-                ja = int(np.argmin([abs(_ang_err_deg(a, float(th_h))) for a in model.azimuth]))
+                th_h, ph_h = direction_to_angles(d_h)
+                ja = int(np.argmin([abs(_ang_err_deg(a, float(th_h))) for a in mdl.azimuth]))
                 kd = int(np.argmin(np.abs(lrr - math.log(rho))))
-                n_c = stats.norm.logpdf(cues.itd_s, model.itd_mean_s[0, ja], model.itd_sd_s[0, ja])
-                b = -math.log(2 * c.max_itd_s)
-                m = cues.mask
-                n_c += stats.norm.logpdf(cues.ild_db[m], model.ild_mean_db[0, ja, kd, m],
-                                         model.ild_sd_db[0, ja, kd, m]).sum()
-                b += m.sum() * -math.log(2 * c.ild_range_db)
-                lr = min(max(n_c - b, 0.0), c.max_log_ratio)
+                lr = min(max(table[0, ja, kd], 0.0), c.max_log_ratio)
                 expected = 0.5 * 1.0 + 0.5 * math.exp(lr)  # P(Z|O=1)/P(Z|O=0), Fig. 6 table
+                if abs(math.degrees(float(ph_h))) > c.elevation_margin_deg:
+                    expected, n_flat = 1.0, n_flat + 1
                 assert L[1, i, j, k] / L[0, i, j, k] == pytest.approx(expected, rel=1e-5)
+    assert n_flat > 0  # the test covers the elevation margin
+
+
+def test_mixture_raises_only_what_the_cues_favour_over_the_others(model, qu, test_speech):
+    """With P(Z | S_C = 0) the table's mixture, far fewer cells are raised than with the broad density,
+    and the raised ones lie around the true direction (or its front-back mirror)."""
+    cues = _cues(model, qu, test_speech, 40.0)
+    raised = {}
+    for density in ("mixture", "broad"):
+        mdl = dataclasses.replace(model, config=dataclasses.replace(model.config, no_source_density=density))
+        L = mdl.likelihood(cues, SPEC)
+        raised[density] = (L[1] / L[0] > 1.5).any(axis=(0, 2))  # per azimuth column
+    th = np.degrees(SPEC.theta_centers)
+    near = (np.abs(th - 40.0) <= 20.0) | (np.abs(th - 140.0) <= 20.0)
+    assert raised["mixture"].sum() < raised["broad"].sum()
+    assert np.all(near[raised["mixture"]])
 
 
 def test_head_pose_moves_the_heard_direction(model, qu, test_speech):

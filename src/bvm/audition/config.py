@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
 
-__all__ = ["AuditionConfig"]
+__all__ = ["AuditionConfig", "NO_SOURCE_DENSITIES"]
+
+#: Allowed values of ``AuditionConfig.no_source_density``.
+NO_SOURCE_DENSITIES = ("mixture", "broad")
 
 
 @dataclass(frozen=True)
@@ -39,6 +42,18 @@ class AuditionConfig:
         ``max(normal, broad)`` (a sound source in a cell may be silent or masked now, so a
         measurement never speaks against an occupant: the map elsewhere keeps what silence
         leaves, the paper's Fig. 11b); False is Fig. 6 read literally.
+        ``no_source_density``: the cue density ``P(Z | S_C = 0)`` of question 1 for a cell
+        without a source when a sound was detected. ``"mixture"`` (default): the sound came from
+        some other place, ``M(Z) = sum_x P(x) N_x(Z)`` over the table's entries ``x`` (uniform
+        ``P(x)``), so that ``P(Z|O=1) / P(Z|O=0) = 0.5 + 0.5 P(X = C | Z) / P(X = C)``: question
+        2's posterior feeds question 1 and only the directions the cues favour over the others
+        are raised. ``"broad"``: the uniform broad densities (Fig. 6 as printed), under which
+        every direction whose normal beats a uniform density is raised, wedges tens of degrees
+        wide.
+        ``elevation_margin_deg``: cells whose head-frame elevation lies farther than this
+        outside the calibrated elevations get the uninformative ratio 1 (a horizontal-only
+        calibration says nothing about sounds far above or below the horizon, and its
+        wedges would otherwise converge on the poles).
     """
 
     fs_hz: float = 16000.0
@@ -60,6 +75,8 @@ class AuditionConfig:
     ild_sd_floor_db: float = 0.5
     max_log_ratio: float = 9.0
     floor_at_broad: bool = True
+    no_source_density: str = "mixture"
+    elevation_margin_deg: float = 30.0
 
     def __post_init__(self) -> None:
         positive = ("fs_hz", "f_min_hz", "f_max_hz", "ihc_lowpass_hz", "ihc_highpass_hz", "window_s",
@@ -83,6 +100,11 @@ class AuditionConfig:
             raise ValueError("warmup_s must be >= 0 and max_clipped_fraction in [0, 1)")
         if isinstance(self.min_cues, bool) or not isinstance(self.min_cues, int) or self.min_cues < 1:
             raise ValueError(f"min_cues must be a positive integer, got {self.min_cues!r}")
+        if self.no_source_density not in NO_SOURCE_DENSITIES:
+            raise ValueError(f"no_source_density must be one of {NO_SOURCE_DENSITIES}, got {self.no_source_density!r}")
+        m = self.elevation_margin_deg
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0.0 <= m <= 180.0:
+            raise ValueError(f"elevation_margin_deg must be in [0, 180] degrees, got {m!r}")
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -97,5 +119,6 @@ class AuditionConfig:
         out: dict[str, object] = {}
         for k, v in d.items():
             t = types[k]
-            out[k] = bool(v) if t == "bool" else int(v) if t == "int" else float(v)  # type: ignore[arg-type]
+            out[k] = (bool(v) if t == "bool" else int(v) if t == "int" else str(v) if t == "str"
+                      else float(v))  # type: ignore[arg-type]
         return cls(**out)  # type: ignore[arg-type]

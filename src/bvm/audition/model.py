@@ -13,13 +13,20 @@ cue densities are normals learned by calibration, as a function of the head-fram
 Question 1 (the map's sensor model)::
 
     P(Z | O_C C) = sum_S P(S_C | O_C) P(tau | S_C O_C C) prod_k P(DL_k | S_C O_C C)
-    => P(Z | O=0) = B(Z),   P(Z | O=1) = 0.5 B(Z) + 0.5 N_C(Z)
+    => P(Z | O=0) = D(Z),   P(Z | O=1) = 0.5 D(Z) + 0.5 N_C(Z)
 
-so per cell only the ratio ``P(Z|O=1) / P(Z|O=0) = 0.5 + 0.5 N_C(Z) / B(Z)`` matters; it is
-returned as the pair ``(1, 0.5 + 0.5 exp(min(lr, max_log_ratio)))`` with
-``lr = log N_C(Z) - log B(Z)``, floored at ``lr >= 0`` when ``floor_at_broad`` (see
-:class:`~bvm.audition.config.AuditionConfig`). Question 2: ``P(S_C = 1 | Z C)`` by Bayes' rule
-with ``P(S_C = 1) = 0.5 P(O_C = 1)``, and its maximum a posteriori cell.
+with ``D = P(Z | S_C = 0)`` the density of the cues when the cell holds no source. So per cell
+only the ratio ``P(Z|O=1) / P(Z|O=0) = 0.5 + 0.5 N_C(Z) / D(Z)`` matters; it is returned as the
+pair ``(1, 0.5 + 0.5 exp(min(lr, max_log_ratio)))`` with ``lr = log N_C(Z) - log D(Z)``, floored
+at ``lr >= 0`` when ``floor_at_broad`` (see :class:`~bvm.audition.config.AuditionConfig`).
+The paper leaves ``D`` open; with ``no_source_density="mixture"`` (default) it is "one source,
+somewhere else", the table's mixture ``M(Z) = sum_x P(x) N_x(Z)`` (``P(x)`` uniform over the
+``n`` table entries), so that ``N_C / M = P(X = C | Z) / P(X = C) = n P(X = C | Z)``: question
+2's posterior over the table feeds question 1. With the uniform broad ``B`` ("broad", as
+printed) every entry whose normal beats a flat density is raised. Cells whose head-frame
+elevation lies more than ``elevation_margin_deg`` outside the calibrated elevations get the
+ratio 1. Question 2: ``P(S_C = 1 | Z C)`` by Bayes' rule with ``P(S_C = 1) = 0.5 P(O_C = 1)``,
+and its maximum a posteriori cell.
 
 The ears are fixed in the head frame {H}; the map is in the neck frame {E}: the map
 direction ``d_E`` of a cell is heard as the head direction ``d_H = R_EH^T d_E``. The
@@ -40,7 +47,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import expit
+from scipy.special import expit, logsumexp
 
 from bvm.audition.binaural import BinauralCues
 from bvm.audition.config import AuditionConfig
@@ -169,7 +176,8 @@ class BinauralSensorModel:
     # ------------------------------------------------------------- map side
     def _index_map(self, spec: GridSpec, R_EH: NDArray[np.float64]
                    ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-        """Table entry of every map cell ``(n_rho, n_theta, n_phi)`` and each column's |head elevation|."""
+        """Table entry of every map cell ``(n_rho, n_theta, n_phi)`` and each column's head-frame
+        elevation (radians, ``(n_theta, n_phi)``)."""
         key = (spec, R_EH.tobytes())
         hit = self._cache.get(key)
         if hit is not None:
@@ -192,7 +200,7 @@ class BinauralSensorModel:
         n_d = self.distance_m.size
         col = (i * n_az + j) * n_d  # (n_theta, n_phi)
         flat = (col[None, :, :] + k[:, None, None]).astype(np.intp)
-        self._cache[key] = (flat, np.abs(ph))
+        self._cache[key] = (flat, ph)
         if len(self._cache) > _CACHE_SIZE:
             self._cache.popitem(last=False)
         return self._cache[key]
@@ -217,12 +225,21 @@ class BinauralSensorModel:
         if not cues.detected:
             return out
         c = self.config
-        lr = self.log_ratio_table(cues)
+        lr = self.log_ratio_table(cues)  # log N_C - log B per table entry
+        if c.no_source_density == "mixture":
+            # log N_C / M = log N_C / B - log sum_x P(x) N_x / B, P(x) = 1 / n:
+            # = log P(X = C | Z) - log P(X = C)
+            lr = lr - (logsumexp(lr) - math.log(lr.size))
         lo = 0.0 if c.floor_at_broad else -c.max_log_ratio
-        # P(Z|O=1) / P(Z|O=0) = P(S=0|O=1) + P(S=1|O=1) N_C / B   (Fig. 6 table, question 1)
+        # P(Z|O=1) / P(Z|O=0) = P(S=0|O=1) + P(S=1|O=1) N_C / D   (Fig. 6 table, question 1)
         ratio = ((1.0 - P_SOURCE_GIVEN_OCCUPIED)
                  + P_SOURCE_GIVEN_OCCUPIED * np.exp(np.clip(lr, lo, c.max_log_ratio))).astype(np.float32)
-        np.take(ratio.ravel(), self._index_map(spec, R)[0], out=out[1])
+        flat, el = self._index_map(spec, R)
+        np.take(ratio.ravel(), flat, out=out[1])
+        margin = math.radians(c.elevation_margin_deg)
+        outside = (el < self.elevation[0] - margin) | (el > self.elevation[-1] + margin)  # (n_theta, n_phi)
+        if outside.any():
+            out[1][:, outside] = 1.0
         return out
 
     def source_posterior(self, cues: BinauralCues, spec: GridSpec, *, R_EH: ArrayLike | None = None,
@@ -238,7 +255,8 @@ class BinauralSensorModel:
         p_s = P_SOURCE_GIVEN_OCCUPIED * occupancy_prior
         if not cues.detected:
             return SourceEstimate(np.full(spec.shape, p_s, np.float32), math.nan, math.nan, math.nan, False)
-        flat, abs_el = self._index_map(spec, R)
+        flat, el = self._index_map(spec, R)
+        abs_el = np.abs(el)
         lr = np.take(self.log_ratio_table(cues).ravel(), flat)
         prob = expit(lr + math.log(p_s / (1.0 - p_s))).astype(np.float32)
         # directions the cues cannot tell apart (e.g. elevations of a horizontal-only calibration)
