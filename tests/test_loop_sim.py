@@ -67,7 +67,8 @@ def test_joint_motion_does_not_rotate_the_map(run):
     """
     sim, loop, res = run
     total_theta = math.degrees(sum(d.rotation[0] for d in res.diagnostics))
-    moved = math.degrees(abs(res.diagnostics[-1].heading[0] - res.diagnostics[0].heading[0]))
+    pans = np.array([d.heading[0] for d in res.diagnostics])
+    moved = math.degrees(float(np.abs(np.diff(pans)).sum()))  # the joints' whole travel in pan
     assert moved > 20.0
     assert abs(total_theta) < 0.1 * moved
     assert np.all(np.isfinite(loop.map.state))

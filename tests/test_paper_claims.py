@@ -1,26 +1,34 @@
 """The paper's qualitative claims (Figs. 11-12) on the single-speaker scenario, closed loop.
 
-Three short runs (audio-only, vision-only, fused) of the simulated head on a coarser grid than
-the paper's, so that the suite stays fast; the demo (``bvm demo``) repeats them on the paper grid
-over 30 s. What must hold (paper section IV-B):
+Three 30 s runs (audio-only, vision-only, fused; the paper's Fig. 12 window) of the simulated
+head on a coarser grid and smaller images than the demo's, so that the suite stays fast; the
+demo (``bvm demo``) repeats them on the paper grid. What must hold (paper section IV-B):
 
 - binaural sensing fixates the speaker within about 2 s (the paper: a gaze shift at ~1.6 s);
 - vision alone takes much longer (the paper: ~15 s more);
 - fusion beats each single modality on information gain and exploration span (Fig. 12);
-- the noise burst at ~10 s leaves a false positive that stays in the map (Fig. 11b).
+- the noise burst at ~10 s leaves a false positive that audition never removes (Fig. 11b), and
+  that vision clears once the camera sees the direction empty. This one is checked with the head
+  held still (open loop), so that it does not depend on where the gaze happens to be during the
+  burst: a horizontal-only binaural calibration hears nothing it can place from far above the
+  head's horizon (``AuditionConfig.elevation_margin_deg``).
 """
-
-import math
 
 import numpy as np
 import pytest
 
+from bvm.audition import BinauralFrontEnd
 from bvm.experiment import ExperimentConfig, resolve_scenario, run_experiment
+from bvm.experiment.models import SIM_AUDIO_BLOCK_S, binaural_model, front_end_config, vision_config
 from bvm.grid import GridSpec
+from bvm.map import BVM
+from bvm.sim.simulator import Simulator
+from bvm.vision import VisionSensorModel
 
 GRID = GridSpec(n_rho=10, rho_min=1.0, rho_max=2.5, d_theta_deg=3.0, d_phi_deg=4.0)
-DURATION_S = 12.0
-BEFORE_BURST_S, DURING_BURST_S, AFTER_BURST_S = 9.5, (10.2, 10.5, 10.8), 11.5
+DURATION_S = 30.0
+MAP_PERIOD_S = 0.1
+BEFORE_BURST_S, AFTER_BURST_S = 9.5, 11.0
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +37,7 @@ def runs(tmp_path_factory):
     results = {}
     for modality in ("audio", "vision", "fused"):
         cfg = ExperimentConfig(modality=modality, duration_s=DURATION_S, grid=GRID, image_width_px=160,
-                               image_height_px=120, snapshot_times_s=(BEFORE_BURST_S, *DURING_BURST_S, AFTER_BURST_S))
+                               image_height_px=120)
         results[modality] = run_experiment(cfg, out / modality, figures=False)
     return results
 
@@ -52,27 +60,41 @@ def test_fusion_beats_each_modality_on_information_gain_and_span(runs):
     assert span["fused"] > max(span["audio"], span["vision"]), span
 
 
-def test_noise_burst_leaves_a_persistent_false_positive(runs):
-    res = runs["audio"]
-    scenario = resolve_scenario(res.config.scenario)
+def test_noise_burst_leaves_a_false_positive_that_audition_keeps_and_vision_clears():
+    """Open loop, head still at pan = tilt = 0: the real ear signals through the real front end and
+    binaural model into the map for 30 s, then stereo columns that see the burst's direction empty."""
+    scenario = resolve_scenario("single_speaker")
+    sim = Simulator(scenario, seed=0)
+    model = binaural_model(sim.config.ears)
+    front_end = BinauralFrontEnd(front_end_config(model))
+    m = BVM(GRID)
     az, el, _ = scenario.source_direction_deg("burst")
-    spec = res.config.grid
-    j = int(np.argmin(np.abs(np.degrees(spec.theta_centers) - az)))
-    k = int(np.argmin(np.abs(np.degrees(spec.phi_centers) - el)))
-    window = (slice(None), slice(max(0, j - 3), j + 4), slice(max(0, k - 3), k + 4))
-    def at(t_s):
-        snap = min(res.snapshots, key=lambda s: abs(s.t_s - t_s))
-        assert abs(snap.t_s - t_s) < 0.15
-        return float(snap.occupancy[window].max())
-
-    before = at(BEFORE_BURST_S)
-    peak = max(at(t) for t in DURING_BURST_S)
-    after = at(AFTER_BURST_S)
-    # The empty direction was near the prior before the burst and is marked occupied by it;
-    # the silence after it does not clear it ("no sound does not mean no object"): a second
-    # after the burst it is still far above its level before. (It does relax slowly toward the
-    # prior: eq. 5's averaging over uniformly likely antecedents; see the issue note.)
-    assert before < 0.7
-    assert peak > 0.9
-    assert after > before + 0.2
-    assert math.isfinite(after)
+    j = int(np.argmin(np.abs(np.degrees(GRID.theta_centers) - az)))
+    k = int(np.argmin(np.abs(np.degrees(GRID.phi_centers) - el)))
+    window = (slice(None), slice(j - 3, j + 4), slice(k - 3, k + 4))
+    level = {}
+    steps_per_block = int(round(SIM_AUDIO_BLOCK_S / MAP_PERIOD_S))
+    for step in range(1, int(round(DURATION_S / MAP_PERIOD_S)) + 1):
+        sim.advance(MAP_PERIOD_S)
+        if step % steps_per_block == 0:
+            cues = front_end.process(sim.ear_block(SIM_AUDIO_BLOCK_S), sim.fs_hz)
+            m.step(model.likelihood(cues, GRID, R_EH=sim.R_EH))
+        else:
+            m.predict()
+        for name, t in (("before", BEFORE_BURST_S), ("after", AFTER_BURST_S)):
+            if abs(sim.t - t) < 1e-6:
+                level[name] = float(m.occupancy[window].max())
+    level["end"] = float(m.occupancy[window].max())
+    # Near the prior before the burst; marked occupied by it; still marked 19 s later, with the
+    # speaker talking all along ("no sound does not mean no object").
+    assert level["before"] < 0.6, level
+    assert level["after"] > 0.9, level
+    assert level["end"] > 0.8, level
+    # Vision sees the direction empty (the wall is beyond the map's reach): cleared.
+    vis = VisionSensorModel.from_config(GRID, sim.stereo_camera, vision_config(GRID, sim.stereo_camera))
+    rho = np.full((GRID.n_theta, GRID.n_phi), np.nan, np.float32)
+    lam = np.zeros_like(rho)
+    rho[window[1:]], lam[window[1:]] = 3.1, 1.0
+    for _ in range(5):
+        m.step(vis.likelihood_from_columns(rho, lam))
+    assert float(m.occupancy[window].max()) < 0.2

@@ -45,6 +45,11 @@ Metrics (paper Fig. 12):
   propagation from prediction", Fig. 12) means the cells whose state changed (one of the
   14 probabilities moved by more than ``bvm.filter.STATE_CHANGE_TOL``); ``cells="all"``
   averages over every cell instead.
+- Retained span (:func:`retained_columns`, :attr:`ExplorationSpan.retained`): the share of
+  the map's directions (same weighting as the span) whose line of sight holds, *now*, a cell
+  the map is sure about, ``|P(O=1) - 1/2| > RETAINED_MARGIN`` (0.3: below 0.2 or above 0.8).
+  The exploration span only accumulates; the retained span falls when the map forgets, so
+  the two side by side show the map's memory.
 - Exploration span (:class:`ExplorationSpan`): the share of the map's directions that any
   sensor has observed so far. A direction (column ``(j, k)``) is *observed* once some
   sensor has handed the filter an *informative* likelihood for at least one of its cells,
@@ -97,7 +102,9 @@ __all__ = [
     "observed_columns",
     "direction_weights",
     "span_of",
+    "retained_columns",
     "ExplorationSpan",
+    "RETAINED_MARGIN",
 ]
 
 #: Rotation efforts closer than this (seconds) count as equal in the policy's tie-break.
@@ -108,6 +115,8 @@ LIMIT_MODES = ("exclude", "clip")
 GAIN_CELLS = ("changed", "all")
 #: Allowed values of ``ExplorationConfig.span_weighting``.
 SPAN_WEIGHTINGS = ("solid_angle", "columns")
+#: A direction is *retained* while one of its cells holds ``|P(O=1) - 1/2|`` above this (issue 11).
+RETAINED_MARGIN = 0.3
 
 
 @dataclass(frozen=True)
@@ -241,6 +250,22 @@ def _observed_kernel(lik: np.ndarray, rtol: float, out: np.ndarray) -> None:  # 
                 d = a - b if a > b else b - a
                 top = a if a > b else b
                 if d > rtol * top:
+                    out[j, k] = True
+
+
+@numba.njit(parallel=True, cache=True, error_model="numpy")
+def _retained_kernel(state: np.ndarray, margin: float, out: np.ndarray) -> None:  # pragma: no cover - numba
+    n_rho, n_theta, n_phi = state.shape[2], state.shape[3], state.shape[4]
+    for j in numba.prange(n_theta):
+        for k in range(n_phi):
+            out[j, k] = False
+        for i in range(n_rho):
+            for k in range(n_phi):
+                q = np.float32(0.0)
+                for v in range(7):
+                    q += state[1, v, i, j, k]
+                d = q - np.float32(0.5)
+                if d > margin or -d > margin:
                     out[j, k] = True
 
 
@@ -458,6 +483,29 @@ def observed_columns(
     return out
 
 
+def retained_columns(state: ArrayLike, spec: GridSpec, *, margin: float = RETAINED_MARGIN) -> NDArray[np.bool_]:
+    """``(n_theta, n_phi)``: directions with a cell whose ``|P(O=1) - 1/2| > margin`` now.
+
+    ``state`` is the filter state ``(2, 7, *spec.shape)`` (occupancy from eq. 9a); ``margin``
+    in ``[0, 0.5)``.
+
+    >>> spec = GridSpec(n_rho=2, d_theta_deg=90.0, d_phi_deg=90.0)
+    >>> from bvm.filter import uniform_state
+    >>> s = uniform_state(spec); s[1, :, 1, 2, 0] *= 1.8; s[0, :, 1, 2, 0] *= 0.2   # P(O=1) = 0.9
+    >>> np.argwhere(retained_columns(s, spec)).tolist()
+    [[2, 0]]
+    """
+    if not 0.0 <= float(margin) < 0.5:
+        raise ValueError(f"margin must lie in [0, 0.5), got {margin}")
+    st = np.ascontiguousarray(np.asarray(state))
+    if st.shape != (2, 7, *spec.shape) or st.dtype != np.float32:
+        raise ValueError(f"state must be a float32 filter state of shape {(2, 7, *spec.shape)}, "
+                         f"got {st.dtype} {st.shape}")
+    out = np.empty((spec.n_theta, spec.n_phi), dtype=np.bool_)
+    _retained_kernel(st, np.float32(margin), out)
+    return out
+
+
 def direction_weights(spec: GridSpec, *, weighting: str = ExplorationConfig.span_weighting) -> NDArray[np.float64]:
     """``(n_theta, n_phi)`` weights summing to 1: solid angle of each column, or uniform.
 
@@ -507,6 +555,10 @@ class ExplorationSpan:
     @property
     def value(self) -> float:
         return span_of(self.observed, self.weights)
+
+    def retained(self, state: ArrayLike, *, margin: float = RETAINED_MARGIN) -> float:
+        """Retained span of a filter state (module docstring), with this span's weighting."""
+        return span_of(retained_columns(state, self.spec, margin=margin), self.weights)
 
     def reset(self) -> None:
         self.observed[:] = False

@@ -13,6 +13,7 @@ import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
+from bvm.filter import FilterConfig
 from bvm.grid import GridSpec
 from bvm._config_io import checked_kwargs
 
@@ -62,6 +63,10 @@ class ExperimentConfig:
         None writes no recording.
     grid : GridSpec
         The map's grid (the paper's 324,000 cells by default).
+    filter : FilterConfig
+        The Bayesian Occupancy Filter's parameters (``FilterConfig()``: the still velocity
+        prior and joint prediction chosen by measurement; ``FilterConfig.paper_literal()`` for
+        eq. 5 as printed).
     """
 
     scenario: str = "single_speaker"
@@ -79,6 +84,7 @@ class ExperimentConfig:
     egomotion: bool = True
     viewer_rate_hz: float | None = None
     grid: GridSpec = GridSpec()
+    filter: FilterConfig = FilterConfig()
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITY_SETS:
@@ -105,6 +111,8 @@ class ExperimentConfig:
             raise ValueError(f"viewer_rate_hz must be a rate > 0 Hz or None, got {v!r}")
         if not isinstance(self.grid, GridSpec):
             raise TypeError(f"grid must be a GridSpec, got {type(self.grid).__name__}")
+        if not isinstance(self.filter, FilterConfig):
+            raise TypeError(f"filter must be a FilterConfig, got {type(self.filter).__name__}")
 
     @property
     def modalities(self) -> tuple[str, ...]:
@@ -118,6 +126,7 @@ class ExperimentConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["grid"] = self.grid.to_dict()
+        d["filter"] = self.filter.to_dict()
         d["snapshot_times_s"] = list(self.snapshot_times_s)
         return d
 
@@ -126,4 +135,6 @@ class ExperimentConfig:
         kw = checked_kwargs(cls, d, tuples=("snapshot_times_s",))
         if "grid" in kw:
             kw["grid"] = GridSpec.from_dict(kw["grid"])
+        if "filter" in kw:
+            kw["filter"] = FilterConfig.from_dict(kw["filter"])
         return cls(**kw)

@@ -42,9 +42,18 @@ from bvm.experiment.adapters import (
     SimVisionSource,
 )
 from bvm.experiment.config import ExperimentConfig
-from bvm.experiment.metrics import OCCUPIED_THRESHOLD, first_fixation_time, in_field_of_view, occupancy_scores
+from bvm.experiment.metrics import (
+    OCCUPIED_THRESHOLD,
+    auditory_scores,
+    columns_in_view,
+    first_fixation_time,
+    in_field_of_view,
+    occupancy_scores,
+    recall_by_recency,
+)
 from bvm.experiment.models import binaural_model, front_end_config, matcher_config, vision_config
 from bvm.exploration import ExplorationConfig
+from bvm.geometry import angles_to_direction
 from bvm.loop import LoopConfig, PerceptionLoop, StepDiagnostics, VestibularEgomotion
 from bvm.map import BVM
 from bvm.sim.scenario import Scenario, default_scenario_path, load_scenario
@@ -88,6 +97,11 @@ def prepare_output_dir(out_dir: str | Path, *, overwrite: bool) -> Path:
     return out
 
 
+def _true_outlines(sim: Simulator) -> NDArray[np.float64]:
+    """The scene's objects as map-frame line segments now (for the figures; ``p_E = R_WE^T p_W``)."""
+    return sim.scene.outline_segments(sim.t) @ sim.R_WE
+
+
 def _speaker_sources(scenario: Scenario) -> list[str]:
     """Sources attached to an object (the talking people), in scenario order."""
     return [s.name for s in scenario.sources if s.object is not None]
@@ -100,7 +114,7 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
         camera = camera.with_resolution(cfg.image_width_px, cfg.image_height_px)
     sim = Simulator(scenario, seed=cfg.seed, camera=camera)
     spec = cfg.grid
-    bvm_map = BVM(spec)
+    bvm_map = BVM(spec, config=cfg.filter)
     use_vision = "vision" in cfg.modalities
     use_audition = "audition" in cfg.modalities
     configs: dict[str, Any] = {"experiment": cfg.to_dict(), "sim": sim.config.to_dict(),
@@ -163,6 +177,10 @@ def run_experiment(
     cam = sim.config.camera
     fov = {"hfov_deg": cam.hfov_deg, "vfov_deg": cam.vfov_deg}
     in_view: dict[str, list[bool]] = {name: [] for name in speakers}
+    # When each map direction was last inside the camera's field of view (the memory metrics).
+    spec = config.grid
+    directions = angles_to_direction(*np.meshgrid(spec.theta_centers, spec.phi_centers, indexing="ij"))
+    last_in_view = np.full((spec.n_theta, spec.n_phi), -math.inf)
     pending = sorted(t for t in config.snapshot_times_s if t <= config.duration_s + 1e-9)
     snapshots: list[MapSnapshot] = []
     viewer_frames: list[ViewerFrame] = []
@@ -175,10 +193,11 @@ def run_experiment(
         R = sim.R_EH
         for name in speakers:
             in_view[name].append(in_field_of_view(truth[name][0], R, **fov))
+        last_in_view[columns_in_view(directions, R, **fov)] = d.t
         while pending and d.t + 0.5 / config.rate_hz >= pending[0]:
             pending.pop(0)
             snapshots.append(MapSnapshot(t_s=d.t, occupancy=loop.map.occupancy.copy(), R_EH=R.copy(),
-                                      gaze=d.gaze))
+                                      gaze=d.gaze, outlines=_true_outlines(sim)))
         if viewer_every and d.step % viewer_every == 0:
             image = vision_src.last_left if vision_src is not None else None
             viewer_frames.append(ViewerFrame(
@@ -195,7 +214,7 @@ def run_experiment(
     diags = result.diagnostics
     if diags and (not snapshots or snapshots[-1].t_s < diags[-1].t):
         snapshots.append(MapSnapshot(t_s=diags[-1].t, occupancy=loop.map.occupancy.copy(), R_EH=sim.R_EH.copy(),
-                                  gaze=diags[-1].gaze))
+                                  gaze=diags[-1].gaze, outlines=_true_outlines(sim)))
 
     loop.map.save(out / "map.h5")
     _write_diagnostics(out / "diagnostics.csv", diags)
@@ -205,8 +224,11 @@ def run_experiment(
         occupancy=np.stack([s.occupancy for s in snapshots]) if snapshots else np.zeros((0, *config.grid.shape)),
         R_EH=np.stack([s.R_EH for s in snapshots]) if snapshots else np.zeros((0, 3, 3)),
     )
-    truth_occ = sim.ground_truth_occupancy(config.grid)
+    truth_occ = sim.ground_truth_occupancy(config.grid, samples_per_axis=GROUND_TRUTH_SAMPLES_PER_AXIS)
+    t_end = diags[-1].t if diags else 0.0
+    sources = sim.ground_truth_sources()
     metrics = _summarise(config, diags, in_view, loop, truth_occ, times, wall, result.interrupted)
+    metrics.update(_memory_and_audition(config, scenario, loop, truth_occ, t_end - last_in_view, sources))
     metrics["audio_blocks_suppressed_during_gaze_shifts"] = audio_src.n_suppressed if audio_src else 0
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     res = ExperimentResult(config=config, out_dir=out, metrics=metrics, diagnostics=diags,
@@ -260,8 +282,38 @@ def _summarise(cfg: ExperimentConfig, diags: tuple[StepDiagnostics, ...], in_vie
     }
 
 
+#: Sample points per cell axis of the true occupancy the scores use (4^3 = 64 per cell): with 2,
+#: a cell whose corner dips into the floor or an object is missed about once in forty surface cells.
+GROUND_TRUTH_SAMPLES_PER_AXIS = 4
+#: The scenario source whose direction the auditory false-positive score follows (Fig. 11b).
+BURST_SOURCE = "burst"
+
+
+def _memory_and_audition(cfg: ExperimentConfig, scenario: Scenario, loop: PerceptionLoop,
+                         truth_occ: NDArray[np.float32], age_s: NDArray[np.float64],
+                         sources: dict[str, tuple[NDArray[np.float64], bool]]) -> dict[str, Any]:
+    """The memory metrics (surface recall by the time since each direction was in view) and the
+    auditory scores of the final map, for ``metrics.json``."""
+    occ = loop.map.occupancy
+    names = [s.name for s in scenario.sources]
+    positions = np.array([sources[n][0] for n in names]) if names else np.zeros((0, 3))
+    recency = recall_by_recency(occ, truth_occ, loop.span.observed, age_s)
+    out: dict[str, Any] = {
+        "retained_span_final": loop.diagnostics[-1].retained_span if loop.diagnostics else 0.0,
+        "surface_recall_by_time_since_in_view": {
+            k: {"recall": None if math.isnan(v["recall"]) else v["recall"], "n_columns": int(v["n_columns"])}
+            for k, v in recency.items()},
+    }
+    if names:
+        marked = names.index(BURST_SOURCE) if BURST_SOURCE in names else None
+        aud = auditory_scores(occ, cfg.grid, positions, marked_source=marked)
+        out["auditory_scores"] = {k: (None if math.isnan(v) else v) for k, v in aud.items()}
+        out["auditory_scores"]["sources"] = names
+    return out
+
+
 def _write_diagnostics(path: Path, diags: tuple[StepDiagnostics, ...]) -> None:
-    fields = ["step", "t_s", "sensors", "information_gain", "exploration_span", "heading_pan_deg",
+    fields = ["step", "t_s", "sensors", "information_gain", "exploration_span", "retained_span", "heading_pan_deg",
               "heading_tilt_deg", "gaze_pan_deg", "gaze_tilt_deg", "gaze_source", "rotation_theta_deg",
               "rotation_phi_deg", "n_vision", "n_audition", "n_inertial", "step_ms", "overhead_ms",
               "vision_ms", "audition_ms", "filter_ms"]
@@ -272,6 +324,7 @@ def _write_diagnostics(path: Path, diags: tuple[StepDiagnostics, ...]) -> None:
             nr = dict(d.n_readings)
             w.writerow([
                 d.step, f"{d.t:.4f}", "+".join(d.sensors), f"{d.information_gain:.6g}", f"{d.span:.6g}",
+                f"{d.retained_span:.6g}",
                 f"{math.degrees(d.heading[0]):.3f}", f"{math.degrees(d.heading[1]):.3f}",
                 f"{math.degrees(d.gaze[0]):.3f}", f"{math.degrees(d.gaze[1]):.3f}", d.gaze_source,
                 f"{math.degrees(d.rotation[0]):.4f}", f"{math.degrees(d.rotation[1]):.4f}",

@@ -68,7 +68,11 @@ class StepDiagnostics:
     information_gain : float
         Mean KL divergence of the updated cells over this step (nats).
     span : float
-        Exploration span after this step, in [0, 1].
+        Exploration span after this step, in [0, 1] (accumulated: it never decreases).
+    retained_span : float
+        Retained span after this step, in [0, 1]: the share of directions (same weighting)
+        whose line of sight holds a cell with ``|P(O=1) - 1/2| > 0.3`` now
+        (:func:`bvm.exploration.retained_columns`); it falls when the map forgets.
     heading : (float, float)
         Head (pan, tilt) at the step (radians), used for the policy and default ``R_EH``.
     gaze : (float, float)
@@ -89,6 +93,7 @@ class StepDiagnostics:
     rotation: tuple[float, float]
     information_gain: float
     span: float
+    retained_span: float
     heading: tuple[float, float]
     gaze: tuple[float, float]
     gaze_source: str

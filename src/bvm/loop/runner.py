@@ -12,7 +12,9 @@ time of the first step), in this order:
    prediction.
 3. *vision*, *audition* (the sensor front ends): each due reading becomes a likelihood
    (:class:`~bvm.loop.interfaces.LikelihoodFrame` as is, raw frames through the sensor
-   model with the reading's ``R_EH`` or the head pose at the step); with ``fuse="latest"``
+   model with the reading's ``R_EH`` or the head pose at the step; with
+   ``occlusion_prior="map"`` the vision model also gets the map's current occupancy as the
+   prior of the cells along each ray); with ``fuse="latest"``
    only a modality's newest reading is used. The newest auditory frame also gives the
    direction of interest (the MAP of ``P(S_C = 1 | Z, C)``).
 4. *filter*: prediction (eq. 5) then update with the product of the likelihoods (eqs.
@@ -23,7 +25,9 @@ time of the first step), in this order:
    and the state before the prediction (after the rotation, which relabels cells and adds
    no information), as :func:`bvm.exploration.information_gain`. One pass matters: the
    two states (36 MB on the paper grid) are read from memory once, not twice.
-5. *span*: :class:`bvm.exploration.ExplorationSpan` marks the directions the likelihoods inform.
+5. *span*: :class:`bvm.exploration.ExplorationSpan` marks the directions the likelihoods inform
+   (the accumulated span) and measures the retained span of the new state (the directions
+   the map is still sure about).
 6. *gradient*, *policy*: eq. 13 (``bvm.filter``) and :func:`bvm.exploration.choose_gaze`
    from the head pose at the step, then :func:`bvm.loop.attention.arbitrate` with the
    auditory interest.
@@ -204,6 +208,7 @@ class PerceptionLoop:
             frames = frames[-1:]
         liks: list[NDArray[np.float32]] = []
         interest: AuditoryInterest | None = None
+        occupancy = None  # the map's belief, the vision model's occlusion prior (computed once)
         for i, fr in enumerate(frames):
             newest = i == len(frames) - 1
             if isinstance(fr, LikelihoodFrame):
@@ -215,7 +220,9 @@ class PerceptionLoop:
             if name == "vision" and isinstance(fr, StereoFrame):
                 if self.vision_model is None:
                     raise ValueError("raw StereoFrame readings need a vision_model")
-                liks.append(self.vision_model.likelihood(fr.disparity, fr.confidence, R_EH=R))
+                if occupancy is None and self.config.occlusion_prior == "map":
+                    occupancy = bof.occupancy(self.map.state)
+                liks.append(self.vision_model.likelihood(fr.disparity, fr.confidence, R_EH=R, occupancy=occupancy))
             elif name == "audition" and isinstance(fr, BinauralFrame):
                 if self.audition_model is None:
                     raise ValueError("raw BinauralFrame readings need an audition_model")
@@ -273,6 +280,7 @@ class PerceptionLoop:
         tm["filter"] = c5 - c4
 
         span = self.span.observe(*liks)
+        retained = self.span.retained(self.map.state)
         c6 = time.perf_counter()
         tm["span"] = c6 - c5
 
@@ -310,6 +318,7 @@ class PerceptionLoop:
             rotation=rotation,
             information_gain=float(filtered.information_gain),
             span=span,
+            retained_span=retained,
             heading=(pose.pan, pose.tilt),
             gaze=(decision.pan, decision.tilt),
             gaze_source=decision.source,
