@@ -32,7 +32,7 @@ def test_bvm_occupancy_and_entropy_render(tmp_path):
     assert occ[i, j, k] > 0.9
     fig = plot_map_3d(SPEC, occ, head_pose=head_rotation(math.radians(-41.0), 0.0))
     (cells,) = [c for c in fig.axes[0].collections if c.get_label() == "occupied cells"]
-    assert len(cells._offsets3d[0]) == np.count_nonzero(occ > 0.5) == 1
+    assert len(cells.get_facecolor()) == np.count_nonzero(occ > 0.5) == 1
     fig.savefig(tmp_path / "bvm.png")
     fig = plot_panorama(SPEC, occ, entropy=bvm.entropy(), gaze=(math.radians(-41.0), 0.0))
     assert fig.axes[1].images[0].get_array().shape == (SPEC.n_phi, SPEC.n_theta)

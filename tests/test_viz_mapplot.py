@@ -11,10 +11,13 @@ from mpl_toolkits.mplot3d import proj3d
 from bvm.geometry import angles_to_direction, head_rotation
 from bvm.grid import GridSpec
 from bvm.viz import MapSnapshot, VizConfig, plot_map_3d, plot_map_grid, plot_map_sequence
-from bvm.viz.mapplot import LABEL_AUDIO, LABEL_CELLS, LABEL_GAZE, LABEL_HEAD, marker_sizes, resolve_view
-from bvm.viz.scene import head_sketch_segments, select_occupied, to_plot_coords
+from bvm.viz.mapplot import (LABEL_AUDIO, LABEL_CELLS, LABEL_GAZE, LABEL_HEAD, LABEL_TRUTH, look_azimuth, marker_sizes,
+                              resolve_view)
+from bvm.viz.scene import cell_near_faces, head_sketch_segments, select_occupied, to_plot_coords
 
 SPEC = GridSpec(n_rho=4, d_theta_deg=10.0, d_phi_deg=10.0)  # 4 x 36 x 18 = 2592 cells
+#: Markers at the cell centres: their positions can be read back from the scatter.
+MARKERS = VizConfig(cell_style="markers")
 
 
 def random_map(seed=0, spec=SPEC):
@@ -94,7 +97,7 @@ def test_marker_area_follows_volume():
 
 def test_scatter_has_one_point_per_cell_above_threshold(tmp_path):
     occ = random_map(2)
-    fig = plot_map_3d(SPEC, occ, threshold=0.8, head_pose=np.eye(3), title="random")
+    fig = plot_map_3d(SPEC, occ, threshold=0.8, head_pose=np.eye(3), title="random", config=MARKERS)
     ax = fig.axes[0]
     coll = scatter_of(ax)
     n_expected = int(np.count_nonzero(occ > 0.8))
@@ -104,7 +107,7 @@ def test_scatter_has_one_point_per_cell_above_threshold(tmp_path):
     cells = select_occupied(SPEC, occ, threshold=0.8, max_points=10**6)
     np.testing.assert_allclose(np.asarray(coll.get_array()), cells.occupancy)
     np.testing.assert_allclose(np.stack([xs, ys, zs], axis=1), to_plot_coords(cells.positions_m), atol=1e-9)
-    assert f"{n_expected} cells > 0.8" in ax.get_title()
+    assert ax.get_title() == "random" and any(f"{n_expected} cells > 0.8" in t.get_text() for t in ax.texts)
     out = tmp_path / "map.png"
     fig.savefig(out)
     assert out.stat().st_size > 10_000 and out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -114,8 +117,42 @@ def test_cap_is_reported_in_title():
     occ = random_map(3)
     fig = plot_map_3d(SPEC, occ, head_pose=np.eye(3), config=VizConfig(max_points=100))
     ax = fig.axes[0]
-    assert len(scatter_of(ax)._offsets3d[0]) == 100
+    assert len(scatter_of(ax).get_facecolor()) == 100  # one face per drawn cell
     assert f"100 of {np.count_nonzero(occ > 0.5)} cells" in ax.get_title()
+
+
+def test_faces_are_the_cells_near_faces_at_their_true_geometry():
+    occ = random_map(5)
+    cells = select_occupied(SPEC, occ, threshold=0.9, max_points=10**6)
+    faces = cell_near_faces(SPEC, cells.index)
+    assert faces.shape == (cells.n_shown, 4, 3)
+    r = np.linalg.norm(faces, axis=2)
+    np.testing.assert_allclose(r, np.broadcast_to(SPEC.rho_edges[cells.index[:, 0]][:, None], r.shape), rtol=1e-12)
+    th = np.arctan2(faces[..., 0], faces[..., 2])
+    ph = np.arcsin(-faces[..., 1] / r)
+    lo_t, hi_t = SPEC.theta_edges[cells.index[:, 1]], SPEC.theta_edges[cells.index[:, 1] + 1]
+    lo_p, hi_p = SPEC.phi_edges[cells.index[:, 2]], SPEC.phi_edges[cells.index[:, 2] + 1]
+    wrap = lambda a, ref: ref + np.angle(np.exp(1j * (a - ref)))  # noqa: E731
+    on_t = np.isclose(wrap(th, lo_t[:, None]), lo_t[:, None]) | np.isclose(wrap(th, hi_t[:, None]), hi_t[:, None])
+    on_p = np.isclose(ph, lo_p[:, None]) | np.isclose(ph, hi_p[:, None])
+    pole = np.isclose(np.abs(ph), np.pi / 2)  # at a pole the azimuth is undefined
+    assert np.all(on_t | pole) and np.all(on_p)
+    fig = plot_map_3d(SPEC, occ, threshold=0.9, head_pose=np.eye(3))
+    assert len(scatter_of(fig.axes[0]).get_facecolor()) == cells.n_shown
+
+
+def test_cutaway_keeps_the_cells_facing_the_view_and_outlines_and_inset_are_drawn():
+    occ = np.full(SPEC.shape, 0.05, np.float32)
+    occ[1, :, 9] = 0.95  # a ring of cells all around the head
+    outlines = np.array([[[-1.0, 0.0, 1.0], [-1.0, -1.0, 1.0]]])
+    cfg = VizConfig(cutaway_deg=40.0, top_inset=True)
+    fig = plot_map_3d(SPEC, occ, head_pose=np.eye(3), view="front", outlines=outlines, config=cfg)
+    ax = fig.axes[0]
+    assert look_azimuth(resolve_view("front")) == pytest.approx(0.0, abs=1e-12)
+    keep = np.abs(np.degrees(SPEC.theta_centers)) <= 40.0
+    assert len(scatter_of(ax).get_facecolor()) == int(keep.sum())
+    np.testing.assert_allclose(line(ax, LABEL_TRUTH)[:2], to_plot_coords(outlines[0]))
+    assert [a for a in ax.child_axes if a.get_title() == "top view"]
 
 
 @pytest.mark.parametrize("pan_deg, tilt_deg", [(0.0, 0.0), (-41.0, -5.0), (120.0, 30.0), (-170.0, 60.0)])
@@ -154,7 +191,7 @@ def _screen_x_y(fig, ax, point_plot):
 @pytest.mark.parametrize("view", ["front", "top"])
 def test_speaker_at_minus_41_deg_appears_on_the_left(view):
     occ = speaker_map(-41.0)
-    fig = plot_map_3d(SPEC, occ, head_pose=np.eye(3), view=view)
+    fig = plot_map_3d(SPEC, occ, head_pose=np.eye(3), view=view, config=MARKERS)
     ax = fig.axes[0]
     speaker = np.asarray(scatter_of(ax)._offsets3d)[:, 0]
     sx, _ = _screen_x_y(fig, ax, speaker)
@@ -192,14 +229,15 @@ def test_map_grid_and_sequence(tmp_path):
     fig = plot_map_grid(SPEC, rows, threshold=0.6, out=out)
     panels = [ax for ax in fig.axes if ax.name == "3d"]
     assert len(panels) == 4
-    assert panels[1].get_title().startswith("audio, t = 10.0 s")
-    assert len(scatter_of(panels[2])._offsets3d[0]) == np.count_nonzero(occ_b > 0.6)
+    assert panels[1].get_title() == "t = 10.0 s"
+    assert [t.get_text() for t in fig.texts] == ["audio", "fused"]  # row labels, left of the rows
+    assert len(scatter_of(panels[2]).get_facecolor()) == np.count_nonzero(occ_b > 0.6)
     assert out.stat().st_size > 10_000
     labels = [t.get_text() for t in fig.legends[0].get_texts()]
     assert LABEL_AUDIO in labels  # drawn in one panel only, still in the legend
     fig = plot_map_sequence(SPEC, [(0.0, occ_a, R), (5.0, occ_a, R), (9.5, occ_a, R)], label="vision")
-    assert [ax.get_title().split("\n")[0] for ax in fig.axes if ax.name == "3d"] == [
-        "vision, t = 0.0 s", "vision, t = 5.0 s", "vision, t = 9.5 s"]
+    assert [ax.get_title() for ax in fig.axes if ax.name == "3d"] == ["t = 0.0 s", "t = 5.0 s", "t = 9.5 s"]
+    assert [t.get_text() for t in fig.texts] == ["vision"]
 
 
 # ----------------------------------------------------------------------------- bad input

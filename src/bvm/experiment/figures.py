@@ -9,7 +9,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from bvm.experiment.metrics import OCCUPIED_THRESHOLD
 from bvm.viz import (
+    VizConfig,
     diagnostics_to_columns,
     plot_exploration_metrics,
     plot_map_grid,
@@ -20,7 +22,17 @@ from bvm.viz import (
 if TYPE_CHECKING:
     from bvm.experiment.runner import ExperimentResult
 
-__all__ = ["write_run_figures", "write_comparison_figures", "diagnostic_columns"]
+__all__ = ["write_run_figures", "write_comparison_figures", "diagnostic_columns", "FIG11_VIEW", "FIG11_STYLE",
+           "FIG12_COLUMNS"]
+
+#: Fig. 11's camera (elevation, azimuth of Matplotlib's 3-D view, degrees): above and behind the
+#: head, a little to its right, so that the speaker at -41 deg stands clear of the head on the left.
+FIG11_VIEW = (32.0, -78.0)
+#: Fig. 11's drawing: cells at their true geometry, the half of the map facing the camera
+#: (100 deg either side of its looking direction), a top-down inset with the true objects.
+FIG11_STYLE = VizConfig(cutaway_deg=100.0, top_inset=True)
+#: Fig. 12's panels: the paper's two, and the retained span beside the accumulated one.
+FIG12_COLUMNS = ("information_gain", "exploration_span", "retained_span")
 
 
 def diagnostic_columns(result: "ExperimentResult") -> dict[str, NDArray[np.float64]]:
@@ -35,7 +47,8 @@ def write_run_figures(result: "ExperimentResult") -> list[Path]:
     paths: list[Path] = []
     if result.snapshots:
         p = out / f"fig11_{m}.png"
-        plot_map_sequence(spec, list(result.snapshots), out=str(p))
+        plot_map_sequence(spec, list(result.snapshots), threshold=OCCUPIED_THRESHOLD, view=FIG11_VIEW,
+                          config=FIG11_STYLE, out=str(p))
         paths.append(p)
         last = result.snapshots[-1]
         p = out / f"panorama_{m}.png"
@@ -43,7 +56,7 @@ def write_run_figures(result: "ExperimentResult") -> list[Path]:
         paths.append(p)
     if result.diagnostics:
         p = out / f"fig12_{m}.png"
-        plot_exploration_metrics({m: diagnostic_columns(result)}, out=str(p))
+        plot_exploration_metrics({m: diagnostic_columns(result)}, columns=FIG12_COLUMNS, out=str(p))
         paths.append(p)
     return paths
 
@@ -63,9 +76,10 @@ def write_comparison_figures(results: Mapping[str, "ExperimentResult"], out_dir:
     paths: list[Path] = []
     if rows and len({len(v) for v in rows.values()}) == 1:
         p = out_dir / "fig11_single_speaker.png"
-        plot_map_grid(spec, rows, out=str(p))
+        plot_map_grid(spec, rows, threshold=OCCUPIED_THRESHOLD, view=FIG11_VIEW, config=FIG11_STYLE, out=str(p))
         paths.append(p)
     p = out_dir / "fig12_information_gain_span.png"
-    plot_exploration_metrics({name: diagnostic_columns(res) for name, res in results.items()}, out=str(p))
+    plot_exploration_metrics({name: diagnostic_columns(res) for name, res in results.items()},
+                             columns=FIG12_COLUMNS, out=str(p))
     paths.append(p)
     return paths

@@ -50,6 +50,9 @@ PRIMITIVE_KINDS = ("box", "sphere", "cylinder")
 _SPHERE_SUBDIVISIONS = 2
 #: Facets around a cylinder.
 _CYLINDER_SECTIONS = 24
+#: Corner pairs of a box's 12 edges, for corners ordered as in ``Primitive.box_corners``
+#: (sign of x slowest, then y, then z): corners differing in exactly one sign.
+_BOX_EDGES = np.array([(a, b) for a in range(8) for b in range(a + 1, 8) if bin(a ^ b).count("1") == 1])
 
 
 @dataclass(frozen=True)
@@ -90,6 +93,18 @@ class Primitive:
             return np.einsum("ij,ij->i", q, q) <= self.size_m[0] ** 2
         r, h = self.size_m
         return (q[:, 0] ** 2 + q[:, 2] ** 2 <= r * r) & (np.abs(q[:, 1]) <= 0.5 * h)
+
+    def box_corners(self) -> NDArray[np.float64]:
+        """The 8 corners ``(8, 3)`` of the primitive's bounding box in the object frame (exact for a
+        box; a sphere's and a vertical cylinder's enclosing boxes), for outlines in figures."""
+        if self.kind == "box":
+            half = 0.5 * np.asarray(self.size_m)
+        elif self.kind == "sphere":
+            half = np.full(3, self.size_m[0])
+        else:
+            half = np.array([self.size_m[0], 0.5 * self.size_m[1], self.size_m[0]])
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], dtype=np.float64)
+        return np.asarray(self.offset_m) + signs * half
 
     def bounding_radius(self) -> float:
         """Radius of a sphere about ``offset_m`` enclosing the primitive."""
@@ -329,6 +344,17 @@ class Scene:
         return {"kind": np.array(kind, dtype=np.int64), "rot": np.array(rot).reshape(-1, 3, 3),
                 "centre": np.array(centre).reshape(-1, 3), "size": np.array(size).reshape(-1, 3),
                 "radius": np.array(radius, dtype=np.float64)}
+
+    def outline_segments(self, t: float) -> NDArray[np.float64]:
+        """Room-frame line segments ``(n, 2, 3)`` outlining every object at time ``t``: the 12 edges
+        of each primitive's bounding box (a person reads as a figure of boxes); the room is left out."""
+        segs = []
+        for o in self.objects:
+            R, c = o.rotation(), o.position(t)
+            for prim in o.primitives:
+                corners = prim.box_corners() @ R.T + c
+                segs.append(corners[_BOX_EDGES])
+        return np.concatenate(segs) if segs else np.zeros((0, 2, 3))
 
     def inside(self, points_m: ArrayLike, *, t: float, include_room: bool = True) -> NDArray[np.bool_]:
         """Whether room-frame points ``(n, 3)`` lie inside an object (or, with ``include_room``, in the walls)."""

@@ -14,10 +14,13 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from bvm._config_io import checked_kwargs
 
-__all__ = ["VizConfig", "OCCUPIED_THRESHOLD"]
+__all__ = ["VizConfig", "OCCUPIED_THRESHOLD", "CELL_STYLES"]
 
 #: Default occupancy threshold: cells with ``P(O=1) > OCCUPIED_THRESHOLD`` are drawn.
 OCCUPIED_THRESHOLD = 0.5
+#: How occupied cells are drawn in the 3-D panels: ``"faces"``, each cell's near face at its true
+#: distance and angular extent (a log-spherical patch); ``"markers"``, a square marker at its centre.
+CELL_STYLES = ("faces", "markers")
 
 
 @dataclass(frozen=True)
@@ -56,6 +59,15 @@ class VizConfig:
         Length of the auditory direction-of-interest arrow in metres.
     point_radius_fraction : float
         Viewer export: point radius as a fraction of the cell's cube-root volume.
+    cell_style : {"faces", "markers"}
+        :data:`CELL_STYLES`.
+    cutaway_deg : float or None
+        3-D panels draw only the cells within this azimuth (degrees, in (0, 180]) of the view's
+        horizontal looking direction, so that the cells between the camera and the head do not
+        hide the scene in front of it; None draws every cell.
+    top_inset : bool
+        Add a small top-down view (X right, Z forward) to each 3-D panel: the occupied cells'
+        centres and, when a snapshot carries them, the true objects' outlines.
     """
 
     max_points: int = 20_000
@@ -70,6 +82,9 @@ class VizConfig:
     gaze_length_m: float = 1.0
     audio_length_m: float = 2.0
     point_radius_fraction: float = 0.4
+    cell_style: str = "faces"
+    cutaway_deg: float | None = None
+    top_inset: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.max_points, bool) or not isinstance(self.max_points, int):
@@ -93,6 +108,13 @@ class VizConfig:
             raise ValueError(f"min_marker_fraction must be in (0, 1], got {self.min_marker_fraction}")
         if not isinstance(self.cmap, str):
             raise TypeError(f"cmap must be a Matplotlib colour map name (str), got {self.cmap!r}")
+        if self.cell_style not in CELL_STYLES:
+            raise ValueError(f"cell_style must be one of {CELL_STYLES}, got {self.cell_style!r}")
+        c = self.cutaway_deg
+        if c is not None and (isinstance(c, bool) or not isinstance(c, (int, float)) or not 0.0 < c <= 180.0):
+            raise ValueError(f"cutaway_deg must be in (0, 180] degrees or None, got {c!r}")
+        if not isinstance(self.top_inset, bool):
+            raise TypeError(f"top_inset must be True or False, got {self.top_inset!r}")
 
     def to_dict(self) -> dict[str, object]:
         d = asdict(self)

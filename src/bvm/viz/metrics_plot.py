@@ -36,7 +36,10 @@ __all__ = ["COLUMN_LABELS", "COLUMN_ALIASES", "RUN_STYLES", "plot_exploration_me
 COLUMN_LABELS: dict[str, str] = {
     "information_gain": "average information gain (nats)\n(mean KL div. per updated cell)",
     "exploration_span": "exploration span\n(fraction of map directions observed)",
+    "retained_span": "retained span\n(directions with |P(O=1) - 0.5| > 0.3 now)",
 }
+#: Columns that are shares in [0, 1] (their panels get that range).
+FRACTION_COLUMNS = ("exploration_span", "retained_span")
 
 #: Line styles of the paper's three runs, keyed by a word the run name contains.
 RUN_STYLES: dict[str, dict[str, str]] = {
@@ -147,8 +150,9 @@ def plot_exploration_metrics(runs: Mapping[str, Mapping[str, object]], *,
     for ax, col in zip(axes, columns):
         ax.set_ylabel(COLUMN_LABELS.get(col, col), fontsize=9)
         ax.grid(True, alpha=0.3)
-    if "exploration_span" in columns:
-        axes[list(columns).index("exploration_span")].set_ylim(0.0, 1.0)
+    for col in FRACTION_COLUMNS:
+        if col in columns:
+            axes[list(columns).index(col)].set_ylim(0.0, 1.0)
     axes[-1].set_xlabel("time since start (s)")
     axes[0].legend(loc="best", fontsize=9)
     if title:

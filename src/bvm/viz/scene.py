@@ -29,6 +29,8 @@ __all__ = [
     "check_rotation",
     "check_direction",
     "select_occupied",
+    "cell_near_faces",
+    "check_segments",
     "gaze_vector",
     "head_sketch_segments",
     "camera_centers_head",
@@ -160,6 +162,35 @@ def select_occupied(spec: GridSpec, occupancy: ArrayLike, *, threshold: float,
     volume = (r[i + 1] ** 3 - r[i] ** 3) / 3.0 * spec.d_theta * (np.sin(p[k + 1]) - np.sin(p[k]))
     return OccupiedCells(index=index, positions_m=positions, occupancy=occ.ravel()[flat],
                          volume_m3=volume, n_above=n_above)
+
+
+def cell_near_faces(spec: GridSpec, index: ArrayLike) -> NDArray[np.float64]:
+    """The near face of each cell ``(n, 4, 3)`` in {E}, metres: its four corners at the cell's
+    inner distance ``rho_lo`` and azimuth / elevation edges, in drawing order.
+
+    >>> spec = GridSpec(n_rho=1, rho_min=1.0, rho_max=2.0, d_theta_deg=90.0, d_phi_deg=90.0)
+    >>> f = cell_near_faces(spec, [[0, 2, 1]])     # azimuth 0-90 deg, elevation 0-90 deg
+    >>> np.round(f[0], 6).tolist()
+    [[0.0, -0.0, 1.0], [1.0, -0.0, 0.0], [0.0, -1.0, 0.0], [0.0, -1.0, 0.0]]
+    """
+    idx = np.asarray(index, dtype=np.int64).reshape(-1, 3)
+    i, j, k = idx[:, 0], idx[:, 1], idx[:, 2]
+    r = spec.rho_edges[i][:, None, None]
+    th0, th1 = spec.theta_edges[j], spec.theta_edges[j + 1]
+    ph0, ph1 = spec.phi_edges[k], spec.phi_edges[k + 1]
+    th = np.stack([th0, th1, th1, th0], axis=1)
+    ph = np.stack([ph0, ph0, ph1, ph1], axis=1)
+    return r * angles_to_direction(th, ph)
+
+
+def check_segments(segments: ArrayLike, name: str = "outlines") -> NDArray[np.float64]:
+    """Validate line segments ``(n, 2, 3)`` (metres, finite)."""
+    seg = np.asarray(segments, dtype=np.float64)
+    if seg.ndim != 3 or seg.shape[1:] != (2, 3):
+        raise ValueError(f"{name} must be line segments of shape (n, 2, 3) in metres, got {seg.shape}")
+    if not np.all(np.isfinite(seg)):
+        raise ValueError(f"{name} must be finite")
+    return seg
 
 
 def gaze_vector(R_EH: ArrayLike, gaze: tuple[float, float] | None = None) -> NDArray[np.float64]:
