@@ -88,10 +88,11 @@ def test_ild_sign_right_louder_positive():
 
 
 def test_resampled_input_gives_the_same_cues():
-    fe = BinauralFrontEnd(AuditionConfig(n_bands=8))
+    cfg = AuditionConfig(n_bands=8)
     x16 = _delayed_pair(4)
     x48 = signal.resample_poly(x16, 3, 1, axis=-1)
-    a, b = fe.process(x16, FS), fe.process(x48, 48000.0)
+    # two recordings: a front end each (process() tracks the noise floor across its blocks)
+    a, b = BinauralFrontEnd(cfg).process(x16, FS), BinauralFrontEnd(cfg).process(x48, 48000.0)
     assert b.itd_s == pytest.approx(a.itd_s, abs=5e-6)
     assert np.allclose(a.ild_db[a.mask], b.ild_db[a.mask], atol=0.2)
 

@@ -36,11 +36,11 @@ def test_shipped_model_matches_a_fresh_calibration_of_two_directions():
     hrirs = load_hrirs("qu_kemar_3m", EarConfig().sphere_radius_m)
     deg = np.rint(np.degrees(hrirs.azimuth)).astype(int)
     sites = (-60, 30)
+    shipped = _shipped()
     fresh = BinauralSensorModel.calibrate(
         hrirs.subset(np.isin(deg, sites)), [load_sound(data_path("sounds", CALIBRATION_SOUNDS[0]))],
-        plan=sim_calibration_plan(),
+        plan=sim_calibration_plan(), config=shipped.config,
     )
-    shipped = _shipped()
     for a in sites:
         j = int(np.argmin(np.abs(np.degrees(shipped.azimuth) - a)))
         jf = int(np.argmin(np.abs(np.degrees(fresh.azimuth) - a)))

@@ -31,9 +31,11 @@ from scipy import signal
 from bvm.audition._kernels import fm_correlation_kernel
 from bvm.audition.cochlea import Cochlea
 from bvm.audition.config import AuditionConfig
+from bvm.audition.gcc import gcc_phat_itd, parabolic_peak, phat_cross_spectra
+from bvm.audition.cochlea import hz_to_erb_rate
 
 __all__ = ["CueFrames", "BinauralCues", "BinauralFrontEnd", "running_coherence", "check_stereo",
-           "resample_to", "is_clipped"]
+           "resample_to", "is_clipped", "track_noise_floor"]
 
 #: Added to energies before dividing, relative units (full scale 1.0).
 _TINY = 1e-20
@@ -41,6 +43,8 @@ _TINY = 1e-20
 _PEAK_RTOL = 1e-9
 #: Fewest samples at the peak that can make a block clipped.
 _MIN_CLIPPED = 3
+#: The first block's floor is this percentile of its frame levels (it may hold sound throughout).
+_FIRST_FLOOR_PERCENTILE = 10.0
 #: Largest denominator accepted when resampling between rates.
 _MAX_RESAMPLE_DEN = 1000
 
@@ -111,22 +115,6 @@ def running_coherence(z_left: NDArray[np.float64], z_right: NDArray[np.float64],
     return gamma, p_l, p_r
 
 
-def _parabolic_peak(y: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Sub-sample position (relative to index 0) and height of the maximum along the last axis."""
-    i = np.argmax(y, axis=-1)
-    n = y.shape[-1]
-    i_c = np.clip(i, 1, n - 2)
-    ym = np.take_along_axis(y, (i_c - 1)[..., None], -1)[..., 0]
-    y0 = np.take_along_axis(y, i_c[..., None], -1)[..., 0]
-    yp = np.take_along_axis(y, (i_c + 1)[..., None], -1)[..., 0]
-    den = ym - 2.0 * y0 + yp
-    with np.errstate(divide="ignore", invalid="ignore"):
-        delta = np.where(den < 0, 0.5 * (ym - yp) / den, 0.0)
-    delta = np.where((i == i_c), np.clip(delta, -0.5, 0.5), 0.0)
-    peak = np.take_along_axis(y, i[..., None], -1)[..., 0]
-    return i + delta, peak
-
-
 @dataclass(frozen=True)
 class CueFrames:
     """Per-frame cues of a signal: arrays ``(n_frames, n_bands)`` unless noted.
@@ -134,7 +122,10 @@ class CueFrames:
     ``itd_s`` (right-leading positive), ``coherence``, ``ild_db`` (right louder positive),
     ``power_left``/``power_right`` (windowed band powers), ``level_dbfs`` ``(n_frames,)``,
     ``gamma`` ``(n_frames, n_bands, n_lags)`` the correlation functions, ``lags_s`` ``(n_lags,)``,
-    ``frame_end`` ``(n_frames,)`` sample index at ``fs_hz``; ``clipped``: the input was clipped.
+    ``frame_end`` ``(n_frames,)`` sample index at ``fs_hz``; ``clipped``: the input was clipped;
+    ``cross`` ``(n_frames, n_freqs)`` the PHAT-normalised cross-spectrum ``X_L conj(X_R) / |.|`` of a
+    Hann window of ``2 hop`` samples ending at each frame end, and ``bin_band`` ``(n_freqs,)`` the band
+    (nearest centre frequency on the ERB scale) of each of its frequency bins.
     """
 
     itd_s: NDArray[np.float64]
@@ -148,6 +139,8 @@ class CueFrames:
     frame_end: NDArray[np.int64]
     fs_hz: float
     clipped: bool
+    cross: NDArray[np.complex128]
+    bin_band: NDArray[np.intp]
 
     @property
     def n_frames(self) -> int:
@@ -182,6 +175,30 @@ class BinauralCues:
         return int(self.mask.size)
 
 
+def track_noise_floor(floor_dbfs: float | None, levels_dbfs: NDArray[np.float64], dt_s: float, *,
+                      rise_db_per_s: float) -> float:
+    """One step of the noise-floor tracker: the new background level, dB re full scale.
+
+    The block statistic is the median frame level ``q`` (the 10th percentile for the first
+    block, which may be all sound). The floor follows ``q`` down at once and up by at most
+    ``rise_db_per_s * dt_s`` (minimum statistics: a pause lowers it, a sentence barely moves it)::
+
+        floor' = q                                      if floor is None or q <= floor
+        floor' = floor + min(q - floor, rise dt)        otherwise
+
+    >>> f = track_noise_floor(None, np.array([-60.0, -40.0, -20.0]), 0.2, rise_db_per_s=2.0)
+    >>> round(f, 1), round(track_noise_floor(f, np.full(3, -20.0), 0.2, rise_db_per_s=2.0), 1)
+    (-56.0, -55.6)
+    """
+    lv = np.asarray(levels_dbfs, dtype=np.float64)
+    if lv.size == 0:
+        raise ValueError("track_noise_floor needs at least one frame level")
+    if floor_dbfs is None:
+        return float(np.percentile(lv, _FIRST_FLOOR_PERCENTILE))
+    q = float(np.median(lv))
+    return q if q <= floor_dbfs else float(floor_dbfs + min(q - floor_dbfs, rise_db_per_s * dt_s))
+
+
 class BinauralFrontEnd:
     """Cochlear + binaural units: ``process(block (2, n), fs_hz) -> BinauralCues``.
 
@@ -203,6 +220,15 @@ class BinauralFrontEnd:
         self._max_lag = int(math.ceil(c.max_itd_s * c.fs_hz))
         self._hop = max(1, int(round(c.hop_s * c.fs_hz)))
         self._first_end = int(round(c.warmup_s * c.fs_hz))
+        self._floor: float | None = None
+        # band of every STFT bin (2 hop-sample frames, 4 hop-point transforms): nearest centre on
+        # the ERB scale; bins beyond half a band step outside the filterbank's range get -1
+        f = np.fft.rfftfreq(4 * self._hop, 1.0 / c.fs_hz)
+        e_c = hz_to_erb_rate(self.cochlea.centre_frequencies_hz)
+        e_f = hz_to_erb_rate(f)
+        half = 0.5 * (e_c[1] - e_c[0]) if e_c.size > 1 else 0.5
+        band = np.argmin(np.abs(e_f[:, None] - e_c[None, :]), axis=1)
+        self._bin_band = np.where((e_f >= e_c[0] - half) & (e_f <= e_c[-1] + half), band, -1).astype(np.intp)
 
     @property
     def centre_frequencies_hz(self) -> NDArray[np.float64]:
@@ -224,22 +250,30 @@ class BinauralFrontEnd:
         M = self._max_lag
         lags_s = np.arange(-M, M + 1) / c.fs_hz
         B = c.n_bands
+        bin_band = self._bin_band
         if ends.size == 0:
             e = np.empty((0, B))
             return CueFrames(e, e, e, e, e, np.empty(0), np.empty((0, B, 2 * M + 1)), lags_s,
-                             ends, c.fs_hz, clipped)
+                             ends, c.fs_hz, clipped, np.empty((0, bin_band.size), complex), bin_band)
         y, z = self.cochlea.process(x)  # (2, n, B) each, time-major
         gamma, p_l, p_r = running_coherence(z[0], z[1], y[0], y[1], ends, alpha=self._alpha, max_lag=M)
-        pos, coh = _parabolic_peak(gamma)
+        pos, coh = parabolic_peak(gamma)
         itd = (pos - M) / c.fs_hz
         ild = 10.0 * np.log10((p_r + _TINY) / (p_l + _TINY))
         # the same exponential window on the broadband power gives the frame level
         px = signal.lfilter([self._alpha], [1.0, self._alpha - 1.0], 0.5 * (x[0] ** 2 + x[1] ** 2))[ends]
         level = 10.0 * np.log10(px + _TINY)
-        return CueFrames(itd, coh, ild, p_l, p_r, level, gamma, lags_s, ends, c.fs_hz, clipped)
+        cross = phat_cross_spectra(x, ends, 2 * self._hop)
+        return CueFrames(itd, coh, ild, p_l, p_r, level, gamma, lags_s, ends, c.fs_hz, clipped, cross, bin_band)
 
-    def aggregate(self, fr: CueFrames, frame_slice: slice = slice(None)) -> BinauralCues:
-        """The block measurement from the selected frames ``frame_slice`` of ``fr``."""
+    def aggregate(self, fr: CueFrames, frame_slice: slice = slice(None), *,
+                  noise_floor_dbfs: float | None = None) -> BinauralCues:
+        """The block measurement from the selected frames ``frame_slice`` of ``fr``.
+
+        ``noise_floor_dbfs``: the background level (e.g. from :func:`track_noise_floor`); frames
+        must exceed it by ``config.noise_floor_margin_db`` (and the absolute
+        ``detection_level_dbfs``) to count, and a detection needs ``config.min_active_frames`` of them.
+        """
         c = self.config
         B = c.n_bands
         fc = self.centre_frequencies_hz
@@ -254,15 +288,22 @@ class BinauralFrontEnd:
         if coh.shape[0] == 0:
             return none("too_short")
         loud = fr.level_dbfs[frame_slice] > c.detection_level_dbfs
-        if not loud.any():
+        if noise_floor_dbfs is not None:
+            loud &= fr.level_dbfs[frame_slice] > noise_floor_dbfs + c.noise_floor_margin_db
+        if np.count_nonzero(loud) < c.min_active_frames:
             return none("silence")
         sel = (coh > c.coherence_c0) & loud[:, None]  # cue selection (Faller & Merimaa sec. III)
         n_cues = int(sel.sum())
         if n_cues < c.min_cues:
             return none("incoherent")
-        summary = np.einsum("kb,kbl->l", sel.astype(np.float64), fr.gamma[frame_slice])
-        pos, _ = _parabolic_peak(summary)
-        itd = float((pos - (summary.size - 1) // 2) / c.fs_hz)
+        if c.itd_method == "gcc_phat":
+            # GCC-PHAT over the selected time-frequency cells (each bin belongs to one band)
+            cells = sel[:, np.maximum(fr.bin_band, 0)] & (fr.bin_band >= 0)[None, :]
+            itd = gcc_phat_itd(np.sum(np.where(cells, fr.cross[frame_slice], 0.0), axis=0), c.fs_hz, c.max_itd_s)
+        else:  # peak of the summary (summed selected) correlation of the binaural unit
+            summary = np.einsum("kb,kbl->l", sel.astype(np.float64), fr.gamma[frame_slice])
+            pos, _ = parabolic_peak(summary)
+            itd = float((pos - (summary.size - 1) // 2) / c.fs_hz)
         mask = sel.any(axis=0)
         p_l = np.where(sel, fr.power_left[frame_slice], 0.0).sum(axis=0)
         p_r = np.where(sel, fr.power_right[frame_slice], 0.0).sum(axis=0)
@@ -273,6 +314,26 @@ class BinauralFrontEnd:
         band_coh = np.where(mask, coh[loud].mean(axis=0), np.nan)
         return BinauralCues(itd, band_itd, ild, band_coh, mask, True, "ok", n_cues, c.fs_hz, fc)
 
+    @property
+    def noise_floor_dbfs(self) -> float | None:
+        """The tracked background level (None before the first block or after :meth:`reset`)."""
+        return self._floor
+
+    def reset(self) -> None:
+        """Forget the tracked noise floor (a new recording starts)."""
+        self._floor = None
+
     def process(self, block: ArrayLike, fs_hz: float) -> BinauralCues:
-        """Binaural cues of one stereo block ``(2, n)`` (row 0 = left ear) sampled at ``fs_hz``."""
-        return self.aggregate(self.frames(block, fs_hz))
+        """Binaural cues of one stereo block ``(2, n)`` (row 0 = left ear) sampled at ``fs_hz``.
+
+        Consecutive calls are taken as consecutive blocks of one recording: the block's frames are
+        judged against the noise floor tracked over the blocks before it (:func:`track_noise_floor`;
+        the first block after construction or :meth:`reset` only against ``detection_level_dbfs``),
+        then the floor is updated. A sound that never stops becomes the background.
+        """
+        fr = self.frames(block, fs_hz)
+        cues = self.aggregate(fr, noise_floor_dbfs=self._floor)
+        if fr.n_frames:
+            self._floor = track_noise_floor(self._floor, fr.level_dbfs, fr.n_frames * self.config.hop_s,
+                                            rise_db_per_s=self.config.noise_floor_rise_db_per_s)
+        return cues

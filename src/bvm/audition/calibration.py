@@ -103,12 +103,13 @@ def sphere_ild_db(head: SphereHead, theta: NDArray[np.float64], phi: NDArray[np.
 
 
 def active_span(sig: NDArray[np.float64], fs_hz: float, max_s: float) -> NDArray[np.float64]:
-    """The part of ``sig`` from its first active sample on, at most ``max_s`` seconds long."""
+    """The part of ``sig`` from its first active sample on, at most ``max_s`` seconds long (``inf``: all)."""
     n_env = max(1, int(round(_ENVELOPE_S * fs_hz)))
     env = np.convolve(sig * sig, np.ones(n_env) / n_env, mode="same")
     active = np.flatnonzero(env > env.max() * 10.0 ** (-_ACTIVE_DB / 10.0))
     start = int(active[0]) if active.size else 0
-    return sig[start: start + int(round(max_s * fs_hz))]
+    stop = sig.size if math.isinf(max_s) else start + int(round(max_s * fs_hz))
+    return sig[start: stop]
 
 
 def _site_stats(fe: BinauralFrontEnd, binaural: NDArray[np.float64], plan: CalibrationPlan,

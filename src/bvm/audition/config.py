@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass, fields
 
-__all__ = ["AuditionConfig"]
+__all__ = ["AuditionConfig", "ITD_METHODS"]
+
+#: Allowed ``AuditionConfig.itd_method`` values.
+ITD_METHODS = ("gcc_phat", "summary")
 
 
 @dataclass(frozen=True)
@@ -21,13 +25,20 @@ class AuditionConfig:
     Binaural unit (Faller & Merimaa 2004)
         ``window_s``: time constant of the exponential window of the running cross-correlation.
         ``hop_s``: cue frame spacing.
-        ``max_itd_s``: lag range searched (the head's physical range). ``coherence_c0``: cues
+        ``max_itd_s``: lag range searched (the head's physical range). ``itd_method``: the block
+        ITD is ``"gcc_phat"``, the GCC-PHAT over the selected time-frequency cells
+        (:mod:`bvm.audition.gcc`), or ``"summary"``, the peak of the summed correlation functions
+        of the selected cues (Faller & Merimaa). ``coherence_c0``: cues
         with interaural coherence below it are discarded. ``warmup_s``: the start of a block
         where the filters settle, ignored.
     Detection
         ``detection_level_dbfs``: a frame quieter than this (RMS, dB re full scale 1.0) holds no
         sound. ``min_cues``: fewer selected time-frequency cues than this in a block -> no
-        detection. ``max_clipped_fraction``: a block whose peak magnitude is held by more than this
+        detection. ``noise_floor_margin_db``: a frame also has to exceed the tracked background
+        level (:func:`bvm.audition.binaural.track_noise_floor`, the median frame level, falling at
+        once and rising by at most ``noise_floor_rise_db_per_s``) by this margin;
+        ``min_active_frames``: fewer frames above both thresholds -> silence (a click is not a
+        source). ``max_clipped_fraction``: a block whose peak magnitude is held by more than this
         share of its samples (a flat top, at whatever level it was clipped) is clipped -> no
         detection.
     Sensor model (Fig. 6)
@@ -50,10 +61,14 @@ class AuditionConfig:
     window_s: float = 0.010
     hop_s: float = 0.010
     max_itd_s: float = 0.0009
+    itd_method: str = "gcc_phat"
     coherence_c0: float = 0.9
     warmup_s: float = 0.020
     detection_level_dbfs: float = -70.0
     min_cues: int = 8
+    noise_floor_margin_db: float = 10.0
+    noise_floor_rise_db_per_s: float = 2.0
+    min_active_frames: int = 3
     max_clipped_fraction: float = 0.001
     ild_range_db: float = 40.0
     itd_sd_floor_s: float = 10e-6
@@ -64,7 +79,7 @@ class AuditionConfig:
     def __post_init__(self) -> None:
         positive = ("fs_hz", "f_min_hz", "f_max_hz", "ihc_lowpass_hz", "ihc_highpass_hz", "window_s",
                     "hop_s", "max_itd_s", "ild_range_db",
-                    "itd_sd_floor_s", "ild_sd_floor_db", "max_log_ratio")
+                    "itd_sd_floor_s", "ild_sd_floor_db", "max_log_ratio", "noise_floor_rise_db_per_s")
         for name in positive:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and v > 0 and v == v and v != float("inf")):
@@ -77,12 +92,18 @@ class AuditionConfig:
             )
         if not self.ihc_highpass_hz < self.ihc_lowpass_hz < self.fs_hz / 2:
             raise ValueError("need ihc_highpass_hz < ihc_lowpass_hz < fs_hz / 2")
+        if self.itd_method not in ITD_METHODS:
+            raise ValueError(f"itd_method must be one of {ITD_METHODS}, got {self.itd_method!r}")
         if not 0.0 <= self.coherence_c0 < 1.0:
             raise ValueError(f"coherence_c0 must be in [0, 1), got {self.coherence_c0}")
         if self.warmup_s < 0 or not 0.0 <= self.max_clipped_fraction < 1.0:
             raise ValueError("warmup_s must be >= 0 and max_clipped_fraction in [0, 1)")
-        if isinstance(self.min_cues, bool) or not isinstance(self.min_cues, int) or self.min_cues < 1:
-            raise ValueError(f"min_cues must be a positive integer, got {self.min_cues!r}")
+        for name in ("min_cues", "min_active_frames"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if not (math.isfinite(self.noise_floor_margin_db) and self.noise_floor_margin_db >= 0):
+            raise ValueError(f"noise_floor_margin_db must be a finite number >= 0 dB, got {self.noise_floor_margin_db}")
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
@@ -97,5 +118,6 @@ class AuditionConfig:
         out: dict[str, object] = {}
         for k, v in d.items():
             t = types[k]
-            out[k] = bool(v) if t == "bool" else int(v) if t == "int" else float(v)  # type: ignore[arg-type]
+            out[k] = (bool(v) if t == "bool" else int(v) if t == "int" else str(v) if t == "str"
+                      else float(v))  # type: ignore[arg-type]
         return cls(**out)  # type: ignore[arg-type]

@@ -83,6 +83,9 @@ class BinauralSensorModel:
     increasing; ``distance_m`` ``(n_dist,)`` increasing; ``itd_mean_s``/``itd_sd_s``
     ``(n_el, n_az)``; ``ild_mean_db``/``ild_sd_db`` ``(n_el, n_az, n_dist, n_bands)``;
     ``centre_frequencies_hz`` ``(n_bands,)``. ``provenance``: free text (JSON) on how it was made.
+    ``itd_weight``, ``ild_weight``: tempering of the ITD term and of the sum of the ILD terms
+    of the log-ratio (1 = the bands taken as independent; fitted by
+    :func:`bvm.audition.multicondition.fit_tempering`).
     """
 
     config: AuditionConfig
@@ -95,6 +98,8 @@ class BinauralSensorModel:
     ild_sd_db: NDArray[np.float64]
     centre_frequencies_hz: NDArray[np.float64]
     provenance: str = ""
+    itd_weight: float = 1.0
+    ild_weight: float = 1.0
     _cache: OrderedDict = field(default_factory=OrderedDict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -110,6 +115,11 @@ class BinauralSensorModel:
             if not np.all(np.isfinite(a)):
                 raise ValueError(f"{name} contains NaN or infinite values")
             object.__setattr__(self, name, a)
+        for name in ("itd_weight", "ild_weight"):
+            w = getattr(self, name)
+            if not (isinstance(w, (int, float)) and math.isfinite(w) and w > 0):
+                raise ValueError(f"{name} must be a positive finite number, got {w!r}")
+            object.__setattr__(self, name, float(w))
         if np.any(self.itd_sd_s <= 0) or np.any(self.ild_sd_db <= 0):
             raise ValueError("calibrated standard deviations must be > 0")
         d_az = 2.0 * math.pi / n_az
@@ -155,16 +165,35 @@ class BinauralSensorModel:
         x = np.where(cues.mask, np.clip(np.nan_to_num(cues.ild_db), -c.ild_range_db, c.ild_range_db), 0.0)
         quad = self._ild_w @ (x * x) - 2.0 * (self._ild_a @ x) + self._ild_c @ m  # type: ignore[attr-defined]
         lr_ild = -0.5 * quad + m.sum() * (math.log(2.0 * c.ild_range_db) - _LOG_SQRT_2PI)
-        return lr_dir[:, :, None] + lr_ild.reshape(self.ild_mean_db.shape[:3])
+        # tempered sum (the bands are not independent): w_itd lr_ITD + w_ild sum_k lr_ILD,k
+        return self.itd_weight * lr_dir[:, :, None] + self.ild_weight * lr_ild.reshape(self.ild_mean_db.shape[:3])
+
+    def capped_log_ratio_table(self, cues: BinauralCues) -> NDArray[np.float64]:
+        """:meth:`log_ratio_table` clipped to ``+-config.max_log_ratio``: the evidence every question uses."""
+        cap = self.config.max_log_ratio
+        return np.clip(self.log_ratio_table(cues), -cap, cap)
 
     def localise(self, cues: BinauralCues) -> tuple[float, float, float]:
-        """Head-frame MAP ``(theta, phi, distance_m)`` over the calibration table (NaN if no detection)."""
+        """Head-frame MAP ``(theta, phi, distance_m)`` over the calibration table (NaN if no detection).
+
+        The maximum of the capped log-ratio (ties within the cap broken by the uncapped value),
+        its azimuth refined by a parabola through the neighbouring table azimuths (periodic).
+        """
         if not cues.detected:
             self._check_cues(cues)
             return math.nan, math.nan, math.nan
         lr = self.log_ratio_table(cues)
-        i, j, k = np.unravel_index(int(np.argmax(lr)), lr.shape)
-        return float(self.azimuth[j]), float(self.elevation[i]), float(self.distance_m[k])
+        cap = self.config.max_log_ratio
+        capped = np.clip(lr, -cap, cap)
+        top = capped == capped.max()
+        i, j, k = np.unravel_index(int(np.argmax(np.where(top, lr, -np.inf))), lr.shape)
+        n_az = self.azimuth.size
+        ym, y0, yp = capped[i, (j - 1) % n_az, k], capped[i, j, k], capped[i, (j + 1) % n_az, k]
+        den = ym - 2.0 * y0 + yp
+        delta = float(np.clip(0.5 * (ym - yp) / den, -0.5, 0.5)) if den < 0 else 0.0
+        theta = float(self.azimuth[j]) + delta * 2.0 * math.pi / n_az
+        theta = (theta + math.pi) % (2.0 * math.pi) - math.pi
+        return theta, float(self.elevation[i]), float(self.distance_m[k])
 
     # ------------------------------------------------------------- map side
     def _index_map(self, spec: GridSpec, R_EH: NDArray[np.float64]
@@ -229,7 +258,8 @@ class BinauralSensorModel:
                          occupancy_prior: float = 0.5) -> SourceEstimate:
         """Question 2: P(S_C = 1 | Z C) per map cell and the MAP cell (map frame).
 
-        ``P(S=1|Z,C) = N_C P(S=1) / (N_C P(S=1) + B P(S=0))`` with ``P(S=1) = 0.5 occupancy_prior``.
+        ``P(S=1|Z,C) = N_C P(S=1) / (N_C P(S=1) + B P(S=0))`` with ``P(S=1) = 0.5 occupancy_prior``, with
+        ``log N_C / B`` capped at ``+-config.max_log_ratio`` as in question 1.
         """
         self._check_cues(cues)
         R = self._check_pose(R_EH)
@@ -239,11 +269,15 @@ class BinauralSensorModel:
         if not cues.detected:
             return SourceEstimate(np.full(spec.shape, p_s, np.float32), math.nan, math.nan, math.nan, False)
         flat, abs_el = self._index_map(spec, R)
-        lr = np.take(self.log_ratio_table(cues).ravel(), flat)
+        raw = np.take(self.log_ratio_table(cues).ravel(), flat)
+        cap = self.config.max_log_ratio
+        lr = np.clip(raw, -cap, cap)
         prob = expit(lr + math.log(p_s / (1.0 - p_s))).astype(np.float32)
-        # directions the cues cannot tell apart (e.g. elevations of a horizontal-only calibration)
-        # resolve toward the head's horizontal plane
-        i, j, k = np.unravel_index(int(np.argmax(lr - _TIE_BREAK * abs_el[None])), lr.shape)
+        # the MAP: among the cells at the capped maximum, the largest uncapped evidence; directions
+        # the cues cannot tell apart (elevations of a horizontal-only calibration) resolve toward
+        # the head's horizontal plane
+        key = np.where(lr == lr.max(), raw, -np.inf) - _TIE_BREAK * abs_el[None]
+        i, j, k = np.unravel_index(int(np.argmax(key)), lr.shape)
         return SourceEstimate(prob, float(spec.theta_centers[j]), float(spec.phi_centers[k]),
                               float(spec.rho_centers[i]), True)
 
@@ -254,7 +288,8 @@ class BinauralSensorModel:
     def save(self, path: str | Path) -> Path:
         """Write the model to an ``.npz`` file (arrays + config JSON)."""
         path = Path(path)
-        meta = json.dumps({"format": _FORMAT, "config": self.config.to_dict(), "provenance": self.provenance})
+        meta = json.dumps({"format": _FORMAT, "config": self.config.to_dict(), "provenance": self.provenance,
+                           "itd_weight": self.itd_weight, "ild_weight": self.ild_weight})
         with path.open("wb") as f:
             np.savez_compressed(f, meta=np.array(meta), **{k: getattr(self, k) for k in self._ARRAYS})
         return path
@@ -272,7 +307,11 @@ class BinauralSensorModel:
             if meta.get("format") != _FORMAT:
                 raise ValueError(f"{path}: unknown format {meta.get('format')!r}, expected {_FORMAT!r}")
             arrays = {k: np.asarray(d[k]) for k in cls._ARRAYS}
-        return cls(config=AuditionConfig.from_dict(meta["config"]), provenance=meta["provenance"], **arrays)
+        cfg = dict(meta["config"])
+        cfg.setdefault("itd_method", "summary")  # files written before the option: the summary ITD
+        return cls(config=AuditionConfig.from_dict(cfg), provenance=meta["provenance"],
+                   itd_weight=float(meta.get("itd_weight", 1.0)), ild_weight=float(meta.get("ild_weight", 1.0)),
+                   **arrays)
 
     @classmethod
     def calibrate(cls, source: "HRIRSet | SphereHead", sounds: "Sequence[tuple[NDArray[np.float64], float]]",

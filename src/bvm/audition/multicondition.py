@@ -1,0 +1,350 @@
+"""Multi-condition calibration: cue statistics that hold on heads and rooms not calibrated on.
+
+The paper calibrates its own head ("descriptive statistical learning", section III-C). A
+model that must work on a head it was not calibrated on, in a reverberant room, has to learn
+that variability: :func:`simulate_cues` renders speech and noise from every site direction
+of the horizontal plane through several heads (measured HRIR sets, the rigid sphere), their
+augmented variants (:func:`bvm.hrtf.augment.scale_head`, :func:`~bvm.hrtf.augment.perturb_spectrum`),
+anechoic and in random shoebox rooms (:mod:`bvm.audition.rooms`), at several SNRs, and
+stores the block cues of the front end. :func:`calibrate_pool` learns from them
+
+- per site, the mean and standard deviation of the block ITD and of each band's ILD over
+  everything that varies (heads, rooms, noise, sentences): the spreads are those of a
+  deployment, not of sensor noise alone;
+- the tempering weights ``(itd_weight, ild_weight)`` of the log-likelihood ratio (the bands are
+  not independent: summing 30 ILD terms as if they were overstates the evidence). They
+  maximise the cross-validated log score of the true site under the direction posterior
+  ``P(X = site | Z) ~ exp(w_itd lr_itd + w_ild lr_ild)``, each head of the pool scored by
+  tables fitted without it (leave one head out inside the calibration data);
+
+and builds a :class:`~bvm.audition.model.BinauralSensorModel` on a 1-degree azimuth table
+(sites interpolated periodically) with the rigid-sphere range dependence of the ILD for the
+table distances, as :func:`bvm.audition.calibration.calibrate` does.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import fftconvolve
+from scipy.special import logsumexp
+
+from bvm.audition.binaural import BinauralFrontEnd, resample_to
+from bvm.audition.config import AuditionConfig
+from bvm.audition.model import BinauralSensorModel
+from bvm.audition.rooms import binaural_room_ir, random_room
+from bvm.audition.synthesis import add_sensor_noise
+from bvm.grid import GridSpec
+from bvm.hrtf import HRIRSet, SphereHead
+from bvm.hrtf.augment import perturb_spectrum, resample_set, scale_head
+
+__all__ = ["ConditionPlan", "CueSamples", "simulate_cues", "cue_tables", "fit_tempering", "calibrate_pool",
+           "site_log_ratios", "TEMPER_GRID"]
+
+#: Measured directions farther than this from a site are not used for it, degrees.
+_SITE_TOL_DEG = 1.01
+#: Fewest blocks with a cue in a band for the band's statistics at a site.
+_MIN_BAND_BLOCKS = 4
+#: Candidate tempering weights (ITD, ILD) searched by :func:`fit_tempering`.
+TEMPER_GRID = (tuple(float(w) for w in np.geomspace(0.1, 2.0, 14)),
+               tuple(float(w) for w in np.geomspace(0.01, 1.0, 21)))
+
+
+@dataclass(frozen=True)
+class ConditionPlan:
+    """What varies in a multi-condition calibration.
+
+    ``site_step_deg``: azimuth step of the sites on the horizontal plane (must divide 360);
+    ``block_s``: block duration (the online one); ``snr_db``: white sensor-noise SNRs drawn
+    per block; ``rt60_s``: reverberation times drawn per room block (random shoebox rooms,
+    source ``distance_m`` away); ``anechoic_blocks`` / ``room_blocks``: blocks per head
+    variant and site; ``head_scales``: head-size factors of the augmented variants (each
+    also spectrally perturbed by ``spectral_sd_db`` per ear and ``per_direction_sd_db`` per
+    direction); the original head is always kept. ``seed`` draws everything.
+    """
+
+    site_step_deg: float = 5.0
+    block_s: float = 0.5
+    snr_db: tuple[float, ...] = (30.0, 20.0, 10.0)
+    rt60_s: tuple[float, ...] = (0.2, 0.3, 0.45, 0.6)
+    anechoic_blocks: int = 1
+    room_blocks: int = 1
+    head_scales: tuple[float, ...] = (0.93, 1.07)
+    spectral_sd_db: float = 1.0
+    per_direction_sd_db: float = 0.5
+    distance_m: float = 1.5
+    distances_m: tuple[float, ...] = tuple(float(r) for r in GridSpec().rho_centers)
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not (self.site_step_deg > 0 and abs(360.0 / self.site_step_deg - round(360.0 / self.site_step_deg)) < 1e-9):
+            raise ValueError(f"site_step_deg must divide 360 degrees, got {self.site_step_deg}")
+        if not self.block_s > 0 or len(self.snr_db) == 0:
+            raise ValueError("block_s must be > 0 s and snr_db non-empty")
+        if self.room_blocks and (len(self.rt60_s) == 0 or min(self.rt60_s) <= 0):
+            raise ValueError("rt60_s must hold positive reverberation times when room_blocks > 0")
+        if self.anechoic_blocks < 0 or self.room_blocks < 0 or self.anechoic_blocks + self.room_blocks == 0:
+            raise ValueError("need anechoic_blocks + room_blocks >= 1")
+        if any(not 0.5 <= s <= 2.0 for s in self.head_scales):
+            raise ValueError("head_scales must lie in [0.5, 2]")
+
+    def to_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+    @property
+    def site_azimuth(self) -> NDArray[np.float64]:
+        """Site azimuths, radians, starting at -pi."""
+        n = int(round(360.0 / self.site_step_deg))
+        return -math.pi + np.arange(n) * (2.0 * math.pi / n)
+
+
+@dataclass(frozen=True)
+class CueSamples:
+    """Block cues of a multi-condition simulation, one row per detected block.
+
+    ``site`` index into ``site_azimuth``; ``head`` index into ``head_names``; ``rt60_s``
+    (0 = anechoic); ``snr_db``; ``itd_s``; ``ild_db`` ``(n, n_bands)`` NaN where not selected.
+    """
+
+    site_azimuth: NDArray[np.float64]
+    head_names: tuple[str, ...]
+    site: NDArray[np.intp]
+    head: NDArray[np.intp]
+    rt60_s: NDArray[np.float64]
+    snr_db: NDArray[np.float64]
+    itd_s: NDArray[np.float64]
+    ild_db: NDArray[np.float64]
+
+    @classmethod
+    def concat(cls, parts: Sequence["CueSamples"]) -> "CueSamples":
+        """One sample set from several simulated on the same sites (head indices renumbered)."""
+        if len(parts) == 0 or any(not np.array_equal(p.site_azimuth, parts[0].site_azimuth) for p in parts):
+            raise ValueError("concat needs at least one CueSamples, all on the same sites")
+        offs = np.cumsum([0] + [len(p.head_names) for p in parts])
+        return cls(parts[0].site_azimuth, tuple(n for p in parts for n in p.head_names),
+                   np.concatenate([p.site for p in parts]),
+                   np.concatenate([p.head + o for p, o in zip(parts, offs)]),
+                   np.concatenate([p.rt60_s for p in parts]), np.concatenate([p.snr_db for p in parts]),
+                   np.concatenate([p.itd_s for p in parts]), np.concatenate([p.ild_db for p in parts]))
+
+    def subset(self, rows: NDArray[np.bool_]) -> "CueSamples":
+        return CueSamples(self.site_azimuth, self.head_names, self.site[rows], self.head[rows], self.rt60_s[rows],
+                          self.snr_db[rows], self.itd_s[rows], self.ild_db[rows])
+
+
+def _as_set(head: HRIRSet | SphereHead, fs_hz: float, plan: ConditionPlan) -> HRIRSet:
+    from bvm.hrtf.augment import sphere_set
+
+    if isinstance(head, SphereHead):  # sites plus elevations for the rooms' reflections
+        return sphere_set(head, azimuth_deg=np.arange(0.0, 360.0, plan.site_step_deg),
+                          elevation_deg=np.arange(-60.0, 61.0, 20.0), distance_m=plan.distance_m, fs_hz=fs_hz)
+    if not isinstance(head, HRIRSet):
+        raise TypeError(f"heads must be HRIRSet or SphereHead, got {type(head).__name__}")
+    return resample_set(head, fs_hz)
+
+
+def _segments(sounds: Sequence[tuple[NDArray[np.float64], float]], fs_hz: float) -> list[NDArray[np.float64]]:
+    from bvm.audition.calibration import active_span
+
+    out = []
+    for s, f in sounds:
+        x = active_span(resample_to(np.asarray(s, dtype=np.float64), float(f), fs_hz), fs_hz, math.inf)
+        out.append(x)
+    return out
+
+
+def simulate_cues(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple[NDArray[np.float64], float]], *,
+                  config: AuditionConfig | None = None, plan: ConditionPlan | None = None,
+                  progress: bool = False) -> CueSamples:
+    """Render every site through every head variant and condition of ``plan``; keep the block cues.
+
+    ``heads``: measured sets (their horizontal-plane directions within 1 deg of a site are
+    used) or :class:`SphereHead`; ``sounds``: mono ``(signal, fs_hz)`` pairs (speech, noise).
+    """
+    config = AuditionConfig() if config is None else config
+    plan = ConditionPlan() if plan is None else plan
+    if len(heads) == 0 or len(sounds) == 0:
+        raise ValueError("simulate_cues needs at least one head and one sound")
+    fs = config.fs_hz
+    fe = BinauralFrontEnd(config)
+    rng = np.random.default_rng(plan.seed)
+    segs = _segments(sounds, fs)
+    n_block = int(round((plan.block_s + config.warmup_s) * fs))
+    if any(s.size < n_block for s in segs):
+        raise ValueError(f"every sound must be longer than one block ({n_block / fs:.2f} s) once trimmed")
+    sites = plan.site_azimuth
+    rows: dict[str, list] = {k: [] for k in ("site", "head", "rt60", "snr", "itd", "ild")}
+    names = []
+    jobs = []
+    for h, head in enumerate(heads):
+        base = _as_set(head, fs, plan)
+        names.append(base.name)
+        variants = [base] + [perturb_spectrum(scale_head(base, s), rng, sd_db=plan.spectral_sd_db,
+                                              per_direction_sd_db=plan.per_direction_sd_db) for s in plan.head_scales]
+        for v in variants:
+            jobs.append((h, v))
+    it = jobs
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(jobs, desc="multi-condition calibration", unit="head variant")
+    for h, v in it:
+        cos_sites = np.cos(v.elevation)[None, :] * np.cos(v.azimuth[None, :] - sites[:, None])
+        for s, theta in enumerate(sites):
+            i = int(np.argmax(cos_sites[s]))
+            if math.degrees(math.acos(min(1.0, cos_sites[s, i]))) > _SITE_TOL_DEG:
+                continue
+            conds = [0.0] * plan.anechoic_blocks + [float(rng.choice(plan.rt60_s)) for _ in range(plan.room_blocks)]
+            for rt in conds:
+                seg = segs[int(rng.integers(len(segs)))]
+                start = int(rng.integers(0, seg.size - n_block + 1))
+                x = seg[start: start + n_block]
+                if rt == 0.0:
+                    ir = v.ir[i]
+                else:
+                    room = random_room(rng, rt60_s=rt, theta=float(theta), phi=0.0, distance_m=plan.distance_m)
+                    ir = binaural_room_ir(v, room, theta=float(theta), phi=0.0, distance_m=plan.distance_m, rng=rng)
+                y = fftconvolve(x[None, :], ir, axes=-1)[:, :n_block]
+                snr = float(rng.choice(plan.snr_db))
+                # the background a tracked floor converges to in a pause: the sensor noise's level
+                floor = 10.0 * math.log10(float(np.mean(y * y)) / 10.0 ** (snr / 10.0))
+                cues = fe.aggregate(fe.frames(add_sensor_noise(y, snr, rng), fs), noise_floor_dbfs=floor)
+                if not cues.detected:
+                    continue
+                rows["site"].append(s)
+                rows["head"].append(h)
+                rows["rt60"].append(rt)
+                rows["snr"].append(snr)
+                rows["itd"].append(cues.itd_s)
+                rows["ild"].append(np.where(cues.mask, cues.ild_db, np.nan))
+    nb = config.n_bands
+    return CueSamples(sites, tuple(names), np.asarray(rows["site"], np.intp), np.asarray(rows["head"], np.intp),
+                      np.asarray(rows["rt60"], float), np.asarray(rows["snr"], float),
+                      np.asarray(rows["itd"], float), np.asarray(rows["ild"], float).reshape(-1, nb))
+
+
+def cue_tables(samples: CueSamples, config: AuditionConfig
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """Per site: ITD mean, sd ``(n_sites,)``; ILD mean, sd ``(n_sites, n_bands)`` (sd floors of ``config``).
+
+    A band with fewer than :data:`_MIN_BAND_BLOCKS` cues at a site is broad there (mean 0, sd
+    ``ild_range_db``); a site without blocks has the broad ITD (sd ``max_itd_s``).
+    """
+    n_s, nb = samples.site_azimuth.size, samples.ild_db.shape[1]
+    cnt = np.bincount(samples.site, minlength=n_s).astype(float)
+    s1 = np.bincount(samples.site, samples.itd_s, minlength=n_s)
+    s2 = np.bincount(samples.site, samples.itd_s ** 2, minlength=n_s)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mu_t = s1 / cnt
+        sd_t = np.sqrt(np.maximum(s2 / cnt - mu_t ** 2, 0.0) * cnt / np.maximum(cnt - 1, 1))
+    ok = cnt >= 2
+    mu_t = np.where(ok, mu_t, 0.0)
+    sd_t = np.where(ok, np.maximum(sd_t, config.itd_sd_floor_s), config.max_itd_s)
+    fin = np.isfinite(samples.ild_db)
+    x = np.where(fin, samples.ild_db, 0.0)
+    n_b = np.zeros((n_s, nb)); m1 = np.zeros((n_s, nb)); m2 = np.zeros((n_s, nb))
+    np.add.at(n_b, samples.site, fin.astype(float))
+    np.add.at(m1, samples.site, x)
+    np.add.at(m2, samples.site, x * x)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mu_l = m1 / n_b
+        sd_l = np.sqrt(np.maximum(m2 / n_b - mu_l ** 2, 0.0) * n_b / np.maximum(n_b - 1, 1))
+    okb = n_b >= _MIN_BAND_BLOCKS
+    mu_l = np.where(okb, mu_l, 0.0)
+    sd_l = np.where(okb, np.maximum(sd_l, config.ild_sd_floor_db), config.ild_range_db)
+    return mu_t, sd_t, mu_l, sd_l
+
+
+def site_log_ratios(samples: CueSamples, tables: tuple[NDArray[np.float64], ...], config: AuditionConfig
+                    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Untempered ITD and ILD log-ratio terms ``(n_blocks, n_sites)`` of every block against every site."""
+    mu_t, sd_t, mu_l, sd_l = tables
+    log_sqrt_2pi = 0.5 * math.log(2.0 * math.pi)
+    tau = np.clip(samples.itd_s, -config.max_itd_s, config.max_itd_s)
+    zt = (tau[:, None] - mu_t[None, :]) / sd_t[None, :]
+    lr_t = -0.5 * zt * zt - np.log(sd_t)[None, :] - log_sqrt_2pi + math.log(2.0 * config.max_itd_s)
+    m = np.isfinite(samples.ild_db)
+    x = np.where(m, np.clip(np.nan_to_num(samples.ild_db), -config.ild_range_db, config.ild_range_db), 0.0)
+    w = 1.0 / sd_l ** 2
+    quad = (x * x) @ w.T - 2.0 * x @ (mu_l * w).T + m.astype(float) @ (mu_l * mu_l * w + 2.0 * np.log(sd_l)).T
+    lr_l = -0.5 * quad + m.sum(axis=1)[:, None] * (math.log(2.0 * config.ild_range_db) - log_sqrt_2pi)
+    return lr_t, lr_l
+
+
+def fit_tempering(samples: CueSamples, config: AuditionConfig,
+                  grid: tuple[tuple[float, ...], tuple[float, ...]] = TEMPER_GRID) -> tuple[float, float, float]:
+    """Tempering weights ``(w_itd, w_ild)`` and their mean log score (nats per block).
+
+    Leave one head out inside the calibration data: each head's blocks are scored against
+    tables fitted on the other heads (with a single head, on its own tables: in-sample).
+    The score of a block is ``log P(X = true site | Z)`` under the softmax over sites of the
+    tempered log-ratio; the weights maximise its mean over blocks, searched on ``grid``.
+    """
+    heads = np.unique(samples.head)
+    terms = []
+    for h in heads:
+        test = samples.head == h
+        train = samples.subset(~test) if heads.size > 1 else samples
+        lt, ll = site_log_ratios(samples.subset(test), cue_tables(train, config), config)
+        terms.append((lt, ll, samples.site[test]))
+    best = (1.0, 1.0, -math.inf)
+    for wt in grid[0]:
+        for wl in grid[1]:
+            tot, n = 0.0, 0
+            for lt, ll, site in terms:
+                z = wt * lt + wl * ll
+                tot += float(np.sum(z[np.arange(site.size), site] - logsumexp(z, axis=1)))
+                n += site.size
+            if tot / n > best[2]:
+                best = (wt, wl, tot / n)
+    return best
+
+
+def calibrate_pool(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple[NDArray[np.float64], float]], *,
+                   config: AuditionConfig | None = None, plan: ConditionPlan | None = None,
+                   samples: CueSamples | None = None, progress: bool = False) -> BinauralSensorModel:
+    """A horizontal-plane model learned from ``heads`` x conditions (see the module docstring).
+
+    ``samples``: reuse cues from :func:`simulate_cues` (same ``config`` and ``plan``).
+    """
+    from bvm.audition.calibration import _ring_table, sphere_ild_db
+
+    config = AuditionConfig() if config is None else config
+    plan = ConditionPlan() if plan is None else plan
+    if samples is None:
+        samples = simulate_cues(heads, sounds, config=config, plan=plan, progress=progress)
+    if samples.site.size == 0:
+        raise ValueError("no block was detected: check the sounds' levels and the plan's SNRs")
+    w_itd, w_ild, score = fit_tempering(samples, config)
+    mu_t, sd_t, mu_l, sd_l = cue_tables(samples, config)
+    n_az = 360
+    az_grid = -math.pi + np.arange(n_az) * (2 * math.pi / n_az)
+    el_grid = np.zeros(1)
+    sa, se = samples.site_azimuth, np.zeros(samples.site_azimuth.size)
+    t_mu = _ring_table(sa, se, mu_t, az_grid, el_grid)
+    t_sd = _ring_table(sa, se, sd_t, az_grid, el_grid)
+    base_mu = _ring_table(sa, se, mu_l, az_grid, el_grid)
+    base_sd = _ring_table(sa, se, sd_l, az_grid, el_grid)
+    dists = np.asarray(plan.distances_m, dtype=np.float64)
+    fe = BinauralFrontEnd(config)
+    fc = fe.centre_frequencies_hz
+    sphere = SphereHead()
+    th, ph = np.meshgrid(az_grid, el_grid)
+    ref = sphere_ild_db(sphere, th.ravel(), ph.ravel(), plan.distance_m, fc)
+    l_mu = np.empty((1, n_az, dists.size, config.n_bands))
+    for k, r in enumerate(dists):
+        delta = (sphere_ild_db(sphere, th.ravel(), ph.ravel(), float(r), fc) - ref).reshape(1, n_az, -1)
+        l_mu[:, :, k] = base_mu + delta
+    l_sd = np.repeat(base_sd[:, :, None, :], dists.size, axis=2)
+    provenance = json.dumps({"source": "multi-condition", "heads": list(samples.head_names),
+                             "n_blocks": int(samples.site.size), "n_sounds": len(sounds),
+                             "tempering_log_score": score, "plan": plan.to_dict()})
+    return BinauralSensorModel(config=config, azimuth=az_grid, elevation=el_grid, distance_m=dists,
+                               itd_mean_s=t_mu, itd_sd_s=t_sd, ild_mean_db=l_mu, ild_sd_db=l_sd,
+                               centre_frequencies_hz=fc, provenance=provenance,
+                               itd_weight=w_itd, ild_weight=w_ild)
