@@ -1,15 +1,27 @@
-"""Binaural audition benchmark: localisation accuracy vs peers, front-end and likelihood speed.
+"""Binaural audition benchmark: leave-one-head-out localisation vs peers, stability, detection, speed.
 
 Run: ``.venv/bin/python benchmarks/bench_audition.py`` (``BVM_BENCH_QUICK=1`` for a short run).
 
-Accuracy (real data): calibrate on the even azimuths of the TU Berlin KEMAR 3 m set, test on
-the odd ones with held-out speech (another speaker) at 30 and 10 dB SNR (white sensor noise,
-independent per ear), one 0.5 s block per trial. Peers on the very same ear signals:
-pyroomacoustics SRP-PHAT and MUSIC (2-microphone array at the ear positions, free field) and a
-plain GCC-PHAT ITD -> azimuth (``sin theta = c tau / d``). Elevation: the MIT KEMAR set,
-calibrated on alternate directions of each elevation ring and tested on the others. Distance:
-the rigid-sphere model, calibrated at the paper grid's distance centres, tested at random
-distances in 1-2.5 m.
+Accuracy, leave one head out (every figure on a head NOT used for calibration): five heads,
+the TU Berlin KEMAR (3 m), the MIT KEMAR (horizontal ring), two human heads of the SONICOM
+database (shipped in the ``spatialaudiometrics`` wheel) and the rigid sphere. Each head's
+cues are simulated once (:func:`bvm.audition.multicondition.simulate_cues`: augmented head
+variants, anechoic and random shoebox rooms with RT60 0.2-0.6 s, 10-30 dB SNR, the CMU ARCTIC
+"axb" talker and pink noise); the model tested on head H is calibrated on the other four
+(:func:`~bvm.audition.multicondition.calibrate_pool`, tempering fitted inside that pool).
+Test signals: the "aew" talker and ``arctic_a0010`` (never used for calibration), one 0.5 s
+block per trial, every 5 deg of the horizontal plane (2 deg off the sites on the 1-deg QU
+set), anechoic and in random rooms of RT60 0.3 and 0.6 s (image-source model through the
+test head's HRIRs), at 30 and 10 dB SNR. Peers on the very same ear signals: GCC-PHAT with
+8x band-limited lag interpolation and a parabolic peak mapped through Woodworth's ITD with
+the head radius fitted (least squares) on the calibration heads, and pyroomacoustics'
+SRP-PHAT and NormMUSIC (two microphones at the ear positions, free field).
+Own head: QU calibrated on its own 5-deg sites (+ augmentation), tested 2 deg off them.
+Stability: a static talker in a RT60 0.3 s room at 30 dB, consecutive 0.5 s blocks, the
+per-block MAP and the direction tracker (:class:`bvm.audition.tracker.DirectionTracker`).
+Detection: sentences with 1.5 s pauses at 62 dB SPL (1 m) from 1.7 m, dish-washing noise at
+40 dB SPL from behind, microphone self-noise; the share of 0.2 s blocks detected in pauses
+and in speech, with the noise-floor tracker and with a fixed -70 dB threshold alone.
 
 Speed: the front end (32 bands, 44.1 kHz stereo input) against the obvious SciPy pipeline
 (``sosfilt`` per band, ``lfilter`` per lag) measured in the same run; the per-cell likelihood
@@ -24,22 +36,39 @@ import time
 
 import numpy as np
 from scipy import signal
+from scipy.signal import fftconvolve
 
-from bvm.audition import (AuditionConfig, BinauralFrontEnd, CalibrationPlan, calibrate, load_sound,
-                          render_binaural)
+from bvm.audition import AuditionConfig, BinauralFrontEnd, CalibrationPlan, calibrate, load_sound, render_binaural
+from bvm.audition.binaural import resample_to
 from bvm.audition.calibration import active_span
+from bvm.audition.gcc import gcc_phat
+from bvm.audition.multicondition import ConditionPlan, CueSamples, calibrate_pool, simulate_cues
+from bvm.audition.rooms import binaural_room_ir, random_room
+from bvm.audition.synthesis import add_sensor_noise
+from bvm.audition.tracker import DirectionTracker
 from bvm.datasets import data_path
 from bvm.grid import GridSpec
-from bvm.hrtf import SphereHead, load_mit_kemar, load_sofa
+from bvm.hrtf import HRIRSet, SphereHead, load_mit_kemar, load_sofa
+from bvm.hrtf.augment import resample_set, sphere_set
 
 QUICK = os.environ.get("BVM_BENCH_QUICK") == "1"
-CAL_SOUNDS = ("cmu_arctic_us_aew_a0001.wav", "cmu_arctic_us_aew_a0002.wav", "arctic_a0010.wav")
-TEST_SOUNDS = ("cmu_arctic_us_axb_a0004.wav", "cmu_arctic_us_axb_a0005.wav", "cmu_arctic_us_axb_a0006.wav")
+FS = 16000.0
+CAL_SOUNDS = ("cmu_arctic_us_axb_a0004.wav", "cmu_arctic_us_axb_a0005.wav", "cmu_arctic_us_axb_a0006.wav")
+TEST_SOUNDS = ("cmu_arctic_us_aew_a0001.wav", "cmu_arctic_us_aew_a0002.wav", "cmu_arctic_us_aew_a0003.wav",
+               "arctic_a0010.wav")
 BLOCK_S = 0.5
 EAR_SPACING_M = 2 * SphereHead().radius_m
 C_M_S = 343.0
 #: Directions within this of +-90 deg are not scored for front-back confusion (degrees).
 LATERAL_BAND_DEG = 10.0
+#: Lag range searched by the GCC-PHAT peer, seconds (beyond any head's ITD).
+GCC_MAX_LAG_S = 0.0011
+#: Test conditions: (RT60 s, 0 = anechoic; SNR dB).
+CONDITIONS = ((0.0, 30.0), (0.0, 10.0), (0.3, 30.0), (0.3, 10.0), (0.6, 30.0), (0.6, 10.0))
+#: Source distance in the rooms, metres.
+ROOM_DISTANCE_M = 1.5
+#: Pink-noise calibration sound: seconds and seed.
+PINK_S, PINK_SEED = 4.0, 7
 
 
 def _err_deg(a: float, b: float) -> float:
@@ -57,21 +86,41 @@ def _front_back(est: float, true: float) -> bool | None:
     return (math.cos(est) > 0) != (math.cos(true) > 0)
 
 
+def pink_noise(n: int, seed: int) -> np.ndarray:
+    """1/f-power Gaussian noise (a broadband calibration sound), unit RMS."""
+    X = np.fft.rfft(np.random.default_rng(seed).standard_normal(n))
+    f = np.arange(X.size, dtype=float)
+    f[0] = 1.0
+    x = np.fft.irfft(X / np.sqrt(f), n)
+    return x / np.sqrt(np.mean(x * x))
+
+
 # ------------------------------------------------------------------ peers
-def gcc_phat_azimuth(x: np.ndarray, fs: float) -> float:
-    """Plain GCC-PHAT ITD (right-leading positive) -> azimuth, front hemisphere assumed."""
-    n = 2 * x.shape[1]
-    X = np.fft.rfft(x, n)
-    cross = X[0] * np.conj(X[1])
-    cc = np.fft.irfft(cross / np.maximum(np.abs(cross), 1e-12), n)
-    max_lag = int(math.ceil(EAR_SPACING_M / C_M_S * fs)) + 2
-    cc = np.concatenate([cc[-max_lag:], cc[: max_lag + 1]])
-    tau = (np.argmax(cc) - max_lag) / fs
-    return float(np.arcsin(np.clip(tau * C_M_S / EAR_SPACING_M, -1.0, 1.0)))
+def woodworth_lateral(itd_s: float, radius_m: float) -> float:
+    """Lateral angle (rad, sign of the ITD) whose Woodworth ITD ``(a/c)(t + sin t)`` is ``|itd_s|``."""
+    lat = np.linspace(0.0, math.pi / 2, 4001)
+    return math.copysign(float(np.interp(abs(itd_s), radius_m / C_M_S * (lat + np.sin(lat)), lat)), itd_s)
+
+
+def fit_woodworth_radius(heads: list[HRIRSet], sounds: list[np.ndarray], rng: np.random.Generator) -> float:
+    """Least-squares head radius of Woodworth's formula from GCC-PHAT ITDs of the calibration heads
+    (their horizontal-plane directions, speech at 30 dB): ``itd = (a / c) (t + sin t)``."""
+    x, y = [], []
+    n = int(BLOCK_S * FS)
+    for h in heads:
+        for i in np.flatnonzero(np.abs(h.elevation) < 1e-6):
+            s = sounds[int(rng.integers(len(sounds)))]
+            st = int(rng.integers(0, s.size - n))
+            sig = add_sensor_noise(fftconvolve(s[None, st: st + n], h.ir[i], axes=-1)[:, :n], 30.0, rng)
+            lat = abs(math.asin(math.sin(h.azimuth[i])))
+            x.append(lat + math.sin(lat))
+            y.append(abs(gcc_phat(sig, FS, GCC_MAX_LAG_S)))
+    xa, ya = np.asarray(x), np.asarray(y)
+    return float(np.sum(xa * ya) / np.sum(xa * xa)) * C_M_S
 
 
 class PraPeer:
-    """pyroomacoustics DOA (SRP-PHAT or MUSIC) on the two ear signals, a free-field 2-mic array."""
+    """pyroomacoustics DOA (SRP-PHAT or NormMUSIC) on the two ear signals, a free-field 2-mic array."""
 
     def __init__(self, name: str, fs: float, nfft: int = 512) -> None:
         import pyroomacoustics as pra
@@ -91,61 +140,207 @@ class PraPeer:
 
 
 # --------------------------------------------------------------- accuracy
-def azimuth_accuracy() -> list[tuple]:
-    qu = load_sofa(data_path("hrtf", "qu_kemar_3m", "KEMAR_HRTFs_lfcorr.sofa"))
-    az = np.rint(np.degrees(qu.azimuth)).astype(int)
-    step = 10 if QUICK else 2
-    cal = qu.subset(az % step == 0)
-    plan = CalibrationPlan(snr_db=(30.0, 10.0), block_s=BLOCK_S, max_blocks_per_sound=2 if QUICK else 3)
-    sounds = [load_sound(data_path("sounds", f)) for f in (CAL_SOUNDS[:1] if QUICK else CAL_SOUNDS)]
+def _heads() -> dict[str, HRIRSet | SphereHead]:
+    def ring(h: HRIRSet) -> HRIRSet:
+        return h.subset(np.abs(h.elevation) < 1e-6)
+
+    return {"QU KEMAR": load_sofa(data_path("hrtf", "qu_kemar_3m", "KEMAR_HRTFs_lfcorr.sofa")),
+            "MIT KEMAR": ring(load_mit_kemar(data_path("hrtf", "mit_kemar", "mit_kemar_normal_pinna.npz"))),
+            "SONICOM 1": load_sofa(data_path("hrtf", "sonicom", "sonicom_example_1.sofa")),
+            "SONICOM 2": load_sofa(data_path("hrtf", "sonicom", "sonicom_example_2.sofa")),
+            "sphere": SphereHead()}
+
+
+def _test_set(head: HRIRSet | SphereHead, name: str) -> HRIRSet:
+    """The test head at 16 kHz; the sphere sampled 2.5 deg off the sites (plus elevations for rooms)."""
+    if isinstance(head, SphereHead):
+        return sphere_set(head, azimuth_deg=np.arange(2.5, 360.0, 5.0), elevation_deg=np.arange(-60.0, 61.0, 20.0),
+                          distance_m=ROOM_DISTANCE_M, fs_hz=FS)
+    return resample_set(head, FS)
+
+
+def _test_directions(t: HRIRSet, name: str) -> np.ndarray:
+    ring = np.flatnonzero(np.abs(t.elevation) < 1e-6)
+    deg = np.rint(np.degrees(t.azimuth[ring])).astype(int)
+    if name == "QU KEMAR":  # the 1-deg set: 2 deg off the 5-deg sites
+        ring = ring[deg % 5 == 2]
+    return ring[:: 3] if QUICK else ring
+
+
+def _render(t: HRIRSet, i: int, seg: np.ndarray, rt60: float, snr: float, rng: np.random.Generator) -> np.ndarray:
+    th = float(t.azimuth[i])
+    if rt60 == 0.0:
+        ir = t.ir[i]
+    else:
+        room = random_room(rng, rt60_s=rt60, theta=th, phi=0.0, distance_m=ROOM_DISTANCE_M)
+        ir = binaural_room_ir(t, room, theta=th, phi=0.0, distance_m=ROOM_DISTANCE_M, rng=rng)
+    y = fftconvolve(seg[None, :], ir, axes=-1)[:, : seg.size]
+    return add_sensor_noise(y, snr, rng)
+
+
+def _noise_floor_dbfs(x: np.ndarray, snr: float) -> float:
+    """Level of the sensor noise in ``x`` at ``snr`` (what the tracked floor converges to in a pause)."""
+    return 10.0 * math.log10(float(np.mean(x * x)) / (1.0 + 10.0 ** (snr / 10.0)))
+
+
+def _sounds(names: tuple[str, ...]) -> list[np.ndarray]:
+    out = []
+    for f in names:
+        x, fs = load_sound(data_path("sounds", f))
+        out.append(active_span(resample_to(x, fs, FS), FS, math.inf))
+    return out
+
+
+def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
+    heads = _heads()
+    cfg = AuditionConfig()
+    plan = ConditionPlan(site_step_deg=5.0, block_s=BLOCK_S, head_scales=(1.0,) if QUICK else (0.93, 1.07))
+    cal = [(s, FS) for s in _sounds(CAL_SOUNDS)] + [(0.1 * pink_noise(int(PINK_S * FS), PINK_SEED), FS)]
     t0 = time.perf_counter()
-    model = calibrate(cal, sounds, plan=plan, progress=not QUICK)
-    t_cal = time.perf_counter() - t0
-    fe = BinauralFrontEnd(model.config)
-    test_idx = np.flatnonzero(az % step == step // 2 if step > 2 else az % 2 == 1)
-    if QUICK:
-        test_idx = test_idx[::3]
-    tests = [load_sound(data_path("sounds", f)) for f in (TEST_SOUNDS[:1] if QUICK else TEST_SOUNDS)]
-    fs = 16000.0
-    tests = [active_span(signal.resample_poly(s, int(fs), int(f)) if f != fs else s, fs, 2.0) for s, f in tests]
-    peers = {"GCC-PHAT ITD": lambda x: gcc_phat_azimuth(x, fs), "pra SRP-PHAT": PraPeer("SRP", fs).azimuth,
-             "pra MUSIC": PraPeer("MUSIC", fs).azimuth}
-    rows = []
-    rng = np.random.default_rng(0)
-    for snr in (30.0, 10.0):
-        errs: dict[str, list[float]] = {k: [] for k in ["bvm binaural (ours)", *peers]}
-        fb: dict[str, list[bool]] = {k: [] for k in errs}
-        lat: dict[str, list[float]] = {k: [] for k in errs}
-        t_ours = 0.0
-        for trial, i in enumerate(test_idx):
-            sig = tests[trial % len(tests)]
-            start = int(rng.integers(0, max(1, sig.size - int(BLOCK_S * fs))))
-            seg = sig[start: start + int(BLOCK_S * fs)]
-            x = render_binaural(seg, fs, theta=qu.azimuth[i], phi=0.0, distance_m=3.0, hrirs=qu,
-                                noise_db=snr, rng=rng)
-            t1 = time.perf_counter()
-            est = {"bvm binaural (ours)": model.localise(fe.process(x, fs))[0]}
-            t_ours += time.perf_counter() - t1
-            for k, f in peers.items():
-                est[k] = f(x)
-            for k, e in est.items():
-                if not np.isfinite(e):
-                    errs[k].append(180.0)
-                    lat[k].append(90.0)
-                    continue
-                errs[k].append(_err_deg(e, qu.azimuth[i]))
-                lat[k].append(_lateral_err_deg(e, qu.azimuth[i]))
-                c = _front_back(e, qu.azimuth[i])
-                if c is not None:
-                    fb[k].append(c)
-        for k in errs:
-            e = np.asarray(errs[k])
-            rows.append((snr, k, float(np.median(e)), float(np.percentile(e, 90)), 100.0 * float(np.mean(fb[k])),
-                         float(np.median(lat[k])), len(e)))
-    print(f"\ncalibration: {cal.n_dirs} KEMAR 3 m directions x {len(sounds)} sentences x 2 SNRs in {t_cal:.1f} s;"
-          f" tested on {len(test_idx)} held-out directions (odd azimuths), front end + MAP "
-          f"{1e3 * t_ours / len(test_idx):.1f} ms per 0.5 s block")
-    return rows
+    samples = {k: simulate_cues([h], cal, config=cfg, plan=plan) for k, h in heads.items()}
+    t_sim = time.perf_counter() - t0
+    tests = _sounds(TEST_SOUNDS)
+    cal_speech = [s for s, _ in cal[: len(CAL_SOUNDS)]]
+    rows, stab = [], []
+    info = {"t_sim_s": t_sim, "n_blocks": {k: int(v.site.size) for k, v in samples.items()}}
+    fe_cfg = cfg
+    for test_name, test_head in heads.items():
+        pool = [k for k in heads if k != test_name]
+        model = calibrate_pool([], [], config=cfg, plan=plan, samples=CueSamples.concat([samples[k] for k in pool]))
+        info.setdefault("weights", {})[test_name] = (model.itd_weight, model.ild_weight)
+        rng = np.random.default_rng(11)
+        radius = fit_woodworth_radius([_test_set(heads[k], k) for k in pool], cal_speech, rng)
+        info.setdefault("radius_m", {})[test_name] = radius
+        t = _test_set(test_head, test_name)
+        idx = _test_directions(t, test_name)
+        peers = {"GCC-PHAT+Woodworth": lambda x: woodworth_lateral(gcc_phat(x, FS, GCC_MAX_LAG_S), radius),
+                 "pra SRP-PHAT": PraPeer("SRP", FS).azimuth, "pra NormMUSIC": PraPeer("NormMUSIC", FS).azimuth}
+        fe = BinauralFrontEnd(fe_cfg)
+        n = int(round((BLOCK_S + cfg.warmup_s) * FS))
+        for rt60, snr in CONDITIONS:
+            res: dict[str, tuple[list, list, list]] = {k: ([], [], []) for k in ["bvm (ours)", *peers]}
+            for trial, i in enumerate(idx):
+                sig = tests[trial % len(tests)]
+                st = int(rng.integers(0, sig.size - n))
+                x = _render(t, int(i), sig[st: st + n], rt60, snr, rng)
+                cues = fe.aggregate(fe.frames(x, FS), noise_floor_dbfs=_noise_floor_dbfs(x, snr))
+                est = {"bvm (ours)": model.localise(cues)[0]}
+                est.update({k: f(x) for k, f in peers.items()})
+                true = float(t.azimuth[i])
+                for k, e in est.items():
+                    err, lat, fb = res[k]
+                    if not np.isfinite(e):
+                        err.append(180.0)
+                        lat.append(90.0)
+                        continue
+                    err.append(_err_deg(e, true))
+                    lat.append(_lateral_err_deg(e, true))
+                    c = _front_back(e, true)
+                    if c is not None:
+                        fb.append(c)
+            for k, (err, lat, fb) in res.items():
+                rows.append((test_name, rt60, snr, k, float(np.median(err)), float(np.percentile(err, 90)),
+                             100.0 * float(np.mean(fb)), float(np.median(lat)), len(err)))
+        stab.append((test_name, *stability(model, t, idx, tests, rng)))
+    return rows, stab, info
+
+
+def stability(model, t: HRIRSet, idx: np.ndarray, tests: list[np.ndarray], rng: np.random.Generator
+              ) -> tuple[float, float, float, float, int]:
+    """Static talkers in a RT60 0.3 s room at 30 dB: median |change| of consecutive estimates and
+    median error, per block and tracked (deg), over consecutive 0.5 s blocks of the test talker."""
+    speech = np.concatenate(tests[:3])
+    n = int(round(BLOCK_S * FS))
+    n_blocks = 6 if QUICK else 10
+    raw_d, trk_d, raw_e, trk_e = [], [], [], []
+    for i in idx[:: max(1, idx.size // (4 if QUICK else 8))]:
+        th = float(t.azimuth[i])
+        room = random_room(rng, rt60_s=0.3, theta=th, phi=0.0, distance_m=ROOM_DISTANCE_M)
+        ir = binaural_room_ir(t, room, theta=th, phi=0.0, distance_m=ROOM_DISTANCE_M, rng=rng)
+        y = add_sensor_noise(fftconvolve(speech[None, : n * n_blocks], ir, axes=-1)[:, : n * n_blocks], 30.0, rng)
+        fe = BinauralFrontEnd(model.config)
+        tracker = DirectionTracker(model)
+        prev_r = prev_t = None
+        for b in range(n_blocks):
+            cues = fe.process(y[:, b * n: (b + 1) * n], FS)
+            tr, _ = tracker.step(cues, BLOCK_S)
+            if not cues.detected:
+                continue
+            r = model.localise(cues)[0]
+            raw_e.append(_err_deg(r, th))
+            trk_e.append(_err_deg(tr, th))
+            if prev_r is not None:
+                raw_d.append(_err_deg(r, prev_r))
+                trk_d.append(_err_deg(tr, prev_t))
+            prev_r, prev_t = r, tr
+    return (float(np.median(raw_d)), float(np.median(trk_d)), float(np.median(raw_e)), float(np.median(trk_e)),
+            len(raw_d))
+
+
+def own_head() -> tuple[float, float, float, int]:
+    """QU calibrated on its own 5-deg sites (augmented, rooms, noise) and tested 2 deg off them at 30 dB."""
+    qu = load_sofa(data_path("hrtf", "qu_kemar_3m", "KEMAR_HRTFs_lfcorr.sofa"))
+    cfg = AuditionConfig()
+    plan = ConditionPlan(block_s=BLOCK_S, head_scales=(1.0,) if QUICK else (0.97, 1.03),
+                         spectral_sd_db=0.5, per_direction_sd_db=0.25)
+    cal = [(s, FS) for s in _sounds(CAL_SOUNDS)] + [(0.1 * pink_noise(int(PINK_S * FS), PINK_SEED), FS)]
+    model = calibrate_pool([qu], cal, config=cfg, plan=plan)
+    t = resample_set(qu, FS)
+    idx = _test_directions(t, "QU KEMAR")
+    tests = _sounds(TEST_SOUNDS)
+    rng = np.random.default_rng(12)
+    fe = BinauralFrontEnd(cfg)
+    n = int(round((BLOCK_S + cfg.warmup_s) * FS))
+    err, fb = [], []
+    for trial, i in enumerate(idx):
+        sig = tests[trial % len(tests)]
+        st = int(rng.integers(0, sig.size - n))
+        x = _render(t, int(i), sig[st: st + n], 0.0, 30.0, rng)
+        e = model.localise(fe.aggregate(fe.frames(x, FS), noise_floor_dbfs=_noise_floor_dbfs(x, 30.0)))[0]
+        err.append(_err_deg(e, float(t.azimuth[i])) if np.isfinite(e) else 180.0)
+        c = _front_back(e, float(t.azimuth[i])) if np.isfinite(e) else True
+        if c is not None:
+            fb.append(c)
+    return float(np.median(err)), float(np.percentile(err, 90)), 100.0 * float(np.mean(fb)), len(err)
+
+
+def pause_detection() -> list[tuple[str, float, float, int, int]]:
+    """Share of 0.2 s blocks detected inside pauses and inside speech (see the module docstring)."""
+    qu = resample_set(load_sofa(data_path("hrtf", "qu_kemar_3m", "KEMAR_HRTFs_lfcorr.sofa")), FS)
+    p_ref = 20e-6
+    gap = int(1.5 * FS)
+    sents = _sounds(TEST_SOUNDS[:3])
+    parts, active = [], []
+    for s in sents:
+        s = s / np.sqrt(np.mean(s * s))
+        parts += [s, np.zeros(gap)]
+        active += [np.ones(s.size, bool), np.zeros(gap, bool)]
+    talk = np.concatenate(parts) * p_ref * 10 ** (62.0 / 20.0)
+    on = np.concatenate(active)
+    dishes, fs_d = load_sound(data_path("sounds", "doing_the_dishes.wav"))
+    dishes = resample_to(dishes, fs_d, FS)[: talk.size]
+    dishes = dishes / np.sqrt(np.mean(dishes ** 2)) * p_ref * 10 ** (40.0 / 20.0)
+    spk = qu.ir[qu.nearest_index(math.radians(-41.0), 0.0)] / 1.7
+    bg = qu.ir[qu.nearest_index(math.pi, 0.0)] / 2.4
+    x = fftconvolve(talk[None], spk, axes=-1)[:, : talk.size] + fftconvolve(dishes[None], bg, axes=-1)[:, : talk.size]
+    x += p_ref * 10 ** (27.0 / 20.0) * np.random.default_rng(13).standard_normal(x.shape)
+    n = int(0.2 * FS)
+    out = []
+    for label, cfg in (("noise-floor tracker (ours)", AuditionConfig(detection_level_dbfs=-100.0)),
+                       ("fixed -70 dB threshold only", AuditionConfig(detection_level_dbfs=-70.0,
+                                                                     noise_floor_margin_db=-200.0))):
+        fe = BinauralFrontEnd(cfg)
+        det_pause, det_talk = [], []
+        for b in range(x.shape[1] // n):
+            d = fe.process(x[:, b * n: (b + 1) * n], FS).detected
+            seg = on[b * n: (b + 1) * n]
+            if not seg.any():
+                det_pause.append(d)
+            elif seg.all():
+                det_talk.append(d)
+        out.append((label, 100.0 * float(np.mean(det_pause)), 100.0 * float(np.mean(det_talk)), len(det_pause),
+                    len(det_talk)))
+    return out
 
 
 def elevation_accuracy() -> tuple[float, float, float, int]:
@@ -170,7 +365,7 @@ def elevation_accuracy() -> tuple[float, float, float, int]:
         start = int(rng.integers(0, sig.size - int(BLOCK_S * f)))
         x = render_binaural(sig[start: start + int(BLOCK_S * f)], f, theta=mit.azimuth[i], phi=mit.elevation[i],
                             distance_m=1.4, hrirs=mit, noise_db=30.0, rng=rng)
-        th, ph, _ = model.localise(fe.process(x, f))
+        th, ph, _ = model.localise(fe.aggregate(fe.frames(x, f)))
         el_err.append(abs(math.degrees(ph - mit.elevation[i])))
         if abs(math.degrees(mit.elevation[i])) < 60:
             az_err.append(_err_deg(th, mit.azimuth[i]))
@@ -195,7 +390,7 @@ def distance_accuracy() -> tuple[float, float, float, int]:
         start = int(rng.integers(0, sig.size - int(BLOCK_S * f)))
         x = render_binaural(sig[start: start + int(BLOCK_S * f)], f, theta=th, phi=0.0, distance_m=r, hrirs=head,
                             noise_db=30.0, rng=rng)
-        _, _, r_est = model.localise(fe.process(x, f))
+        _, _, r_est = model.localise(fe.aggregate(fe.frames(x, f)))
         err.append(abs(r_est - r))
         base.append(abs(math.sqrt(spec.rho_min * spec.rho_max) - r))
     return float(np.median(err)), float(np.percentile(err, 90)), float(np.median(base)), len(err)
@@ -240,7 +435,7 @@ def speed() -> list[tuple]:
     fe = BinauralFrontEnd(AuditionConfig())
     fe.process(x[:, :4410], fs)  # compile / load kernels
     n = 3 if QUICK else 7
-    t_ours = _median_time(lambda: fe.process(x, fs), n)
+    t_ours = _median_time(lambda: (fe.reset(), fe.process(x, fs)), n)
     t_ref = _median_time(lambda: scipy_front_end(x, fs, fe), max(1, n // 2))
     rows.append(("front end, 32 bands, 44.1 kHz stereo", f"{dur / t_ours:.1f}x real time",
                  f"{dur / t_ref:.1f}x real time", f"{t_ref / t_ours:.1f}x"))
@@ -289,17 +484,30 @@ def main() -> None:
     print("\n| speed | ours | baseline (SciPy / direct NumPy) | ratio |\n|---|---|---|---|")
     for r in rows:
         print("| " + " | ".join(r) + " |")
-    acc = azimuth_accuracy()
-    print("\n| SNR dB | method | median az err deg | p90 az err deg | front-back % | median lateral err deg "
-          "(front-back folded) | trials |\n|---|---|---|---|---|---|---|")
-    for snr, k, med, p90, fb, lat, n in acc:
-        print(f"| {snr:.0f} | {k} | {med:.1f} | {p90:.1f} | {fb:.1f} | {lat:.1f} | {n} |")
+    acc, stab, info = leave_one_head_out()
+    print(f"\nleave one head out: cues simulated in {info['t_sim_s']:.0f} s, blocks per head {info['n_blocks']}; "
+          f"tempering (w_itd, w_ild) per test head {{k: tuple(round(w, 3) for w in v) for k, v in info['weights'].items()}}; "
+          f"Woodworth radius fitted on the other heads {{k: round(v * 100, 2) for k, v in info['radius_m'].items()}} cm")
+    print("\n| test head (not calibrated on) | RT60 s | SNR dB | method | median az err deg | p90 az err deg | "
+          "front-back % | median lateral err deg | trials |\n|---|---|---|---|---|---|---|---|---|")
+    for head, rt, snr, k, med, p90, fb, lat, n in acc:
+        print(f"| {head} | {rt:.1f} | {snr:.0f} | {k} | {med:.1f} | {p90:.1f} | {fb:.1f} | {lat:.2f} | {n} |")
+    print("\n| test head | consecutive-block change, per block (deg) | tracked (deg) | median error per block | "
+          "tracked | block pairs |\n|---|---|---|---|---|---|")
+    for head, d_raw, d_trk, e_raw, e_trk, n in stab:
+        print(f"| {head} | {d_raw:.1f} | {d_trk:.1f} | {e_raw:.1f} | {e_trk:.1f} | {n} |")
     el_med, el_p90, az_med, n = elevation_accuracy()
-    print(f"\nMIT KEMAR held-out directions (30 dB, n={n}): elevation error median {el_med:.1f} deg, "
-          f"p90 {el_p90:.1f} deg; azimuth median {az_med:.1f} deg (|elev| < 60)")
+    print(f"\nMIT KEMAR held-out directions (single-head calibrate(), 30 dB, n={n}): elevation error median "
+          f"{el_med:.1f} deg, p90 {el_p90:.1f} deg; azimuth median {az_med:.1f} deg (|elev| < 60)")
     d_med, d_p90, d_base, n = distance_accuracy()
     print(f"sphere model distance in 1-2.5 m (30 dB, n={n}): |error| median {d_med:.2f} m, p90 {d_p90:.2f} m "
           f"(always guessing the geometric middle: {d_base:.2f} m)")
+    med, p90, fb, n = own_head()
+    print(f"\nown head (QU calibrated on its 5-deg sites, tested 2 deg off, 30 dB anechoic, n={n}): "
+          f"median {med:.2f} deg, p90 {p90:.1f} deg, front-back {fb:.1f} %")
+    print("\n| detector | pause blocks detected % | speech blocks detected % | pause / speech blocks |\n|---|---|---|---|")
+    for label, p, q, n_p, n_t in pause_detection():
+        print(f"| {label} | {p:.1f} | {q:.1f} | {n_p} / {n_t} |")
 
 
 if __name__ == "__main__":

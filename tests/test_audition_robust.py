@@ -1,0 +1,248 @@
+"""Robust audition: GCC-PHAT, HRIR augmentation, image-source rooms, the noise-floor detector,
+multi-condition calibration with fitted tempering, the cap in every question, the direction tracker."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.signal import fftconvolve
+from scipy.special import logsumexp
+
+from bvm.audition import AuditionConfig, BinauralFrontEnd, load_sound
+from bvm.audition.binaural import track_noise_floor
+from bvm.audition.calibration import active_span
+from bvm.audition.gcc import gcc_phat
+from bvm.audition.multicondition import (ConditionPlan, CueSamples, calibrate_pool, cue_tables, fit_tempering,
+                                         simulate_cues, site_log_ratios)
+from bvm.audition.rooms import Room, binaural_room_ir, random_room
+from bvm.audition.synthesis import add_sensor_noise
+from bvm.audition.tracker import DirectionTracker, predict_direction, update_direction
+from bvm.datasets import data_path
+from bvm.grid import GridSpec
+from bvm.hrtf import SphereHead, load_sofa, woodworth_itd_s
+from bvm.hrtf.augment import perturb_spectrum, resample_set, scale_head, sphere_set
+
+FS = 16000.0
+
+
+@pytest.fixture(scope="module")
+def sphere16():
+    return sphere_set(SphereHead(), azimuth_deg=np.arange(0.0, 360.0, 30.0), elevation_deg=(-40.0, 0.0, 40.0),
+                      fs_hz=FS)
+
+
+def _onset_itd_s(ir: np.ndarray, fs: float) -> float:
+    """Right-leading ITD of an HRIR pair from the cross-correlation peak (float64, brute force)."""
+    c = np.correlate(ir[0], ir[1], mode="full")
+    return (int(np.argmax(c)) - (ir.shape[1] - 1)) / fs
+
+
+def test_gcc_phat_recovers_fractional_delays():
+    rng = np.random.default_rng(0)
+    n = 8000
+    X = np.fft.rfft(rng.standard_normal(n))
+    f = np.fft.rfftfreq(n, 1.0 / FS)
+    for d in (-7.3, -0.4, 0.0, 2.25, 11.6):  # samples; the right ear leads for d > 0
+        left = np.fft.irfft(X * np.exp(-2j * np.pi * f * d / FS), n)
+        pair = np.stack([left, np.fft.irfft(X, n)])
+        assert gcc_phat(pair, FS, 0.001) * FS == pytest.approx(d, abs=0.05)
+
+
+def test_scale_head_scales_the_itd(sphere16):
+    i = int(np.argmin(np.abs(sphere16.azimuth - math.radians(60.0)) + np.abs(sphere16.elevation)))
+    base = _onset_itd_s(resample_set(sphere16, 4 * FS).ir[i], 4 * FS)
+    big = _onset_itd_s(resample_set(scale_head(sphere16, 1.2), 4 * FS).ir[i], 4 * FS)
+    assert base > 0 and big == pytest.approx(1.2 * base, rel=0.08)
+    assert float(woodworth_itd_s(math.radians(60.0))) == pytest.approx(base, rel=0.25)
+    with pytest.raises(ValueError, match="factor"):
+        scale_head(sphere16, 3.0)
+
+
+def test_perturb_spectrum_changes_levels_smoothly_not_delays(sphere16):
+    p = perturb_spectrum(sphere16, np.random.default_rng(1), sd_db=2.0)
+    H0, H1 = np.fft.rfft(sphere16.ir, axis=-1), np.fft.rfft(p.ir, axis=-1)
+    g = 20 * np.log10(np.abs(H1) / np.abs(H0))
+    assert 0.3 < np.std(g) < 6.0
+    assert np.allclose(g[0], g[5], atol=1e-6)  # one gain per ear, the same in every direction
+    f = np.fft.rfftfreq(sphere16.n_taps, 1.0 / FS)
+    assert np.max(np.abs(np.diff(g[..., f > 1000.0], axis=-1))) < 1.5  # smooth over (log) frequency
+    i = 3
+    assert _onset_itd_s(p.ir[i], FS) == pytest.approx(_onset_itd_s(sphere16.ir[i], FS), abs=1.0 / FS)
+
+
+def test_room_ir_direct_path_decay_and_geometry(sphere16):
+    rng = np.random.default_rng(2)
+    room = random_room(rng, rt60_s=0.4, theta=math.radians(60.0), phi=0.0, distance_m=1.5)
+    src = room.source_position(math.radians(60.0), 0.0, 1.5)
+    assert np.linalg.norm(src - np.asarray(room.listener_m)) == pytest.approx(1.5)
+    # head axes: X right, Y down, Z forward, orthonormal and right-handed in the room frame
+    A = room.head_axes()
+    assert np.allclose(A @ A.T, np.eye(3)) and np.isclose(np.linalg.det(A), 1.0)
+    i = int(np.argmin(np.abs(sphere16.azimuth - math.radians(60.0)) + np.abs(sphere16.elevation)))
+    h = binaural_room_ir(sphere16, room, theta=math.radians(60.0), phi=0.0, distance_m=1.5, rng=rng)
+    d0 = int(round(1.5 / 343.0 * FS))
+    direct = h[:, d0: d0 + sphere16.n_taps]
+    assert np.allclose(direct[:, :20], sphere16.ir[i][:, :20], atol=0.02 * np.abs(sphere16.ir[i]).max())
+    e = np.sum(h ** 2, axis=0)
+    edc = 10 * np.log10(np.cumsum(e[::-1])[::-1] / e.sum())
+    i5, i25 = np.argmax(edc < -5), np.argmax(edc < -25)
+    assert 3 * (i25 - i5) / FS == pytest.approx(0.4, rel=0.35)  # T20 -> RT60
+    with pytest.raises(ValueError, match="inside the room"):
+        Room((4.0, 4.0, 3.0), 0.3, (5.0, 1.0, 1.0))
+
+
+def test_noise_floor_tracker_falls_at_once_and_rises_slowly():
+    f = track_noise_floor(None, np.array([-60.0, -50.0, -40.0, -30.0]), 0.2, rise_db_per_s=2.0)
+    assert f == pytest.approx(np.percentile([-60.0, -50.0, -40.0, -30.0], 10))
+    assert track_noise_floor(-50.0, np.full(5, -70.0), 0.2, rise_db_per_s=2.0) == -70.0
+    assert track_noise_floor(-50.0, np.full(5, -20.0), 0.5, rise_db_per_s=2.0) == pytest.approx(-49.0)
+    with pytest.raises(ValueError):
+        track_noise_floor(None, np.empty(0), 0.2, rise_db_per_s=2.0)
+
+
+def test_pauses_in_room_noise_read_as_silence():
+    """Sentences with pauses at 62 dB SPL, dish-washing noise at 40 dB SPL from behind, mic noise:
+    blocks inside the pauses are not detected, blocks inside speech are (no absolute threshold)."""
+    qu = resample_set(load_sofa(data_path("hrtf", "qu_kemar_3m", "KEMAR_HRTFs_lfcorr.sofa")), FS)
+    p_ref = 20e-6
+    talk, on = [], []
+    for name in ("cmu_arctic_us_aew_a0001.wav", "cmu_arctic_us_aew_a0002.wav"):
+        s, fs = load_sound(data_path("sounds", name))
+        s = active_span(s, fs, math.inf)
+        s = s / np.sqrt(np.mean(s * s)) * p_ref * 10 ** (62 / 20)
+        talk += [s, np.zeros(int(1.5 * FS))]
+        on += [np.ones(s.size, bool), np.zeros(int(1.5 * FS), bool)]
+    x1, on = np.concatenate(talk), np.concatenate(on)
+    d, fs = load_sound(data_path("sounds", "doing_the_dishes.wav"))
+    d = d[: x1.size] / np.sqrt(np.mean(d[: x1.size] ** 2)) * p_ref * 10 ** (40 / 20)
+    x = (fftconvolve(x1[None], qu.ir[qu.nearest_index(math.radians(-41.0), 0.0)] / 1.7, axes=-1)[:, : x1.size]
+         + fftconvolve(d[None], qu.ir[qu.nearest_index(math.pi, 0.0)] / 2.4, axes=-1)[:, : x1.size])
+    x += p_ref * 10 ** (27 / 20) * np.random.default_rng(3).standard_normal(x.shape)
+    fe = BinauralFrontEnd(AuditionConfig(detection_level_dbfs=-120.0))
+    n = int(0.2 * FS)
+    pause, speech = [], []
+    for b in range(x.shape[1] // n):
+        det = fe.process(x[:, b * n: (b + 1) * n], FS).detected
+        seg = on[b * n: (b + 1) * n]
+        (speech if seg.all() else pause if not seg.any() else []).append(det)
+    assert len(pause) >= 8 and len(speech) >= 20
+    assert np.mean(pause) <= 0.1 and np.mean(speech) >= 0.7
+    fe.reset()
+    assert fe.noise_floor_dbfs is None
+
+
+@pytest.fixture(scope="module")
+def pool_samples():
+    """Two heads (two sphere radii), 30-deg sites, anechoic + rooms: a small multi-condition set."""
+    sound, fs = load_sound(data_path("sounds", "cmu_arctic_us_axb_a0004.wav"))
+    plan = ConditionPlan(site_step_deg=30.0, block_s=0.3, head_scales=(1.05,), rt60_s=(0.3,),
+                         snr_db=(30.0, 20.0), distances_m=(1.0, 2.0))
+    heads = [SphereHead(radius_m=0.0875), SphereHead(radius_m=0.095)]
+    cfg = AuditionConfig(n_bands=16)
+    return simulate_cues(heads, [(sound, fs)], config=cfg, plan=plan), cfg, plan
+
+
+def test_cue_tables_and_log_ratios_against_direct_formulas(pool_samples):
+    s, cfg, _ = pool_samples
+    assert s.site.size >= 0.8 * 12 * 2 * 2 * 2 and set(np.unique(s.head)) == {0, 1}
+    assert {0.0, 0.3} == set(np.unique(s.rt60_s))
+    mu_t, sd_t, mu_l, sd_l = cue_tables(s, cfg)
+    for site in (0, 3, 9):
+        v = s.itd_s[s.site == site]
+        assert mu_t[site] == pytest.approx(v.mean()) and sd_t[site] == pytest.approx(max(v.std(ddof=1), cfg.itd_sd_floor_s))
+    j90 = int(np.argmin(np.abs(s.site_azimuth - math.pi / 2)))
+    assert mu_t[j90] > 400e-6 and np.mean(mu_l[j90, 6:12]) > 3.0  # right: leads and louder
+    lt, ll = site_log_ratios(s, (mu_t, sd_t, mu_l, sd_l), cfg)
+    r = 5
+    m = np.isfinite(s.ild_db[r])
+    from scipy import stats
+    for site in (0, 4):
+        ref_t = stats.norm.logpdf(s.itd_s[r], mu_t[site], sd_t[site]) + math.log(2 * cfg.max_itd_s)
+        ref_l = (stats.norm.logpdf(s.ild_db[r, m], mu_l[site, m], sd_l[site, m]).sum()
+                 + m.sum() * math.log(2 * cfg.ild_range_db))
+        assert lt[r, site] == pytest.approx(ref_t, rel=1e-9, abs=1e-9)
+        assert ll[r, site] == pytest.approx(ref_l, rel=1e-9, abs=1e-9)
+    # the spread reflects the conditions: more than the sd floor in most bands
+    assert np.mean(sd_l[sd_l < cfg.ild_range_db] > cfg.ild_sd_floor_db) > 0.8
+
+
+def test_fit_tempering_maximises_the_cross_validated_log_score(pool_samples):
+    s, cfg, _ = pool_samples
+    grid = ((0.25, 1.0), (0.05, 0.2, 1.0))
+    wt, wl, score = fit_tempering(s, cfg, grid)
+
+    def cv_score(a, b):
+        tot = 0.0
+        for h in (0, 1):
+            lt, ll = site_log_ratios(s.subset(s.head == h), cue_tables(s.subset(s.head != h), cfg), cfg)
+            z = a * lt + b * ll
+            site = s.site[s.head == h]
+            tot += float(np.sum(z[np.arange(site.size), site] - logsumexp(z, axis=1)))
+        return tot / s.site.size
+
+    scores = {(a, b): cv_score(a, b) for a in grid[0] for b in grid[1]}
+    assert score == pytest.approx(max(scores.values()))
+    assert scores[(wt, wl)] == pytest.approx(score)
+    assert (wt, wl) != (1.0, 1.0)  # the bands are not independent: untempered is not the best
+
+
+def test_calibrate_pool_model_cap_and_tracker(pool_samples, tmp_path):
+    s, cfg, plan = pool_samples
+    model = calibrate_pool([], [], config=cfg, plan=plan, samples=s)
+    assert model.azimuth.size == 360 and model.ild_mean_db.shape == (1, 360, 2, 16)
+    assert 0 < model.itd_weight <= 2 and 0 < model.ild_weight <= 1
+    back = type(model).load(model.save(tmp_path / "m.npz"))
+    assert back.itd_weight == model.itd_weight and back.ild_weight == model.ild_weight
+    head = sphere_set(SphereHead(radius_m=0.09), azimuth_deg=[50.0], fs_hz=FS)
+    sound, fs = load_sound(data_path("sounds", "cmu_arctic_us_aew_a0001.wav"))
+    sig = active_span(sound, fs, 3.0)
+    fe = BinauralFrontEnd(cfg)
+    tracker = DirectionTracker(model)
+    rng = np.random.default_rng(4)
+    n = int(0.3 * FS)
+    tracked = []
+    for b in range(6):
+        x = add_sensor_noise(fftconvolve(sig[None, b * n: (b + 1) * n], head.ir[0], axes=-1)[:, :n], 30.0, rng)
+        cues = fe.process(x, FS)
+        assert cues.detected
+        lr = model.log_ratio_table(cues)
+        capped = model.capped_log_ratio_table(cues)
+        assert np.array_equal(capped, np.clip(lr, -cfg.max_log_ratio, cfg.max_log_ratio))
+        post = model.source_posterior(cues, GridSpec(n_rho=2, d_theta_deg=10.0, d_phi_deg=30.0))
+        assert post.prob.max() <= 1 / (1 + math.exp(-(cfg.max_log_ratio + math.log(0.25 / 0.75)))) + 1e-6
+        theta, _, _ = model.localise(cues)
+        assert abs(math.degrees(math.asin(math.sin(theta))) - 50.0) <= 12.0
+        tracked.append(tracker.step(cues, 0.3)[0])
+    assert abs(math.degrees(tracked[-1]) - 50.0) <= 12.0
+    assert np.isclose(tracker.p.sum(), 1.0)
+
+
+def test_tracker_prediction_and_update_against_direct_sums():
+    rng = np.random.default_rng(5)
+    p = rng.random((1, 72))
+    p /= p.sum()
+    q = predict_direction(p, sigma_deg=12.0, shift_deg=10.0, jump_probability=0.1)
+    az = np.arange(72) * 5.0
+    ref = np.zeros(72)
+    for j in range(72):
+        for k in range(72):
+            d = (az[j] - az[k] - 10.0 + 180.0) % 360.0 - 180.0
+            ref[j] += p[0, k] * sum(math.exp(-0.5 * ((d + 360 * w) / 12.0) ** 2) for w in (-1, 0, 1))
+    ref /= ref.sum()
+    assert np.allclose(q[0], 0.9 * ref + 0.1 / 72, atol=1e-9)
+    ll = rng.normal(size=(1, 72))
+    u = update_direction(q, ll)
+    assert np.allclose(u, q * np.exp(ll) / np.sum(q * np.exp(ll)))
+
+
+def test_bad_input_is_refused():
+    with pytest.raises(ValueError, match="itd_method"):
+        AuditionConfig(itd_method="cross")
+    with pytest.raises(ValueError, match="site_step_deg"):
+        ConditionPlan(site_step_deg=7.0)
+    with pytest.raises(ValueError, match="at least one"):
+        simulate_cues([], [(np.ones(10), FS)])
+    with pytest.raises(ValueError, match="same sites"):
+        CueSamples.concat([])
