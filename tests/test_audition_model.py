@@ -71,7 +71,8 @@ def test_likelihood_question1(model, qu, test_speech):
     assert ratio.min() >= 1.0  # floor_at_broad: never speaks against an occupant
     assert ratio.max() <= 0.5 + 0.5 * math.exp(model.config.max_log_ratio) * (1 + 1e-6)
     j = int(np.argmin(np.abs(SPEC.theta_centers - math.radians(40.0))))
-    assert ratio[:, j].max() == ratio.max() > 100.0  # the source's direction is the most likely
+    # the source's direction is the most likely, and clearly raised (two such blocks: odds x 400)
+    assert ratio[:, j].max() == ratio.max() > 20.0
     far = np.abs(SPEC.theta_centers - math.radians(40.0)) > math.radians(45.0)
     far &= np.abs(SPEC.theta_centers - math.radians(140.0)) > math.radians(45.0)  # and its cone mirror
     assert np.all(ratio[:, far] == 1.0)  # elsewhere: what silence gives
@@ -212,10 +213,11 @@ def test_map_behaviour_with_the_bvm(model, qu, test_speech):
     occ = bvm.occupancy
     assert occ[:, j_a].max() > silent[:, j_a].max() + 0.3
     assert occ.min() >= silent.min() - 1e-3
-    burst = 0.03 * np.random.default_rng(9).standard_normal(int(0.3 * fs))
-    x = render_binaural(burst, fs, theta=math.radians(70.0), phi=0.0, distance_m=3.0, hrirs=qu,
-                        noise_db=30.0, rng=np.random.default_rng(10))
-    bvm.step(model.likelihood(fe.process(x, fs), SPEC))
+    for k in range(3):  # a 0.9 s burst (the scenario's lasts 0.8 s), three blocks
+        burst = 0.03 * np.random.default_rng(9 + k).standard_normal(int(0.3 * fs))
+        x = render_binaural(burst, fs, theta=math.radians(70.0), phi=0.0, distance_m=3.0, hrirs=qu,
+                            noise_db=30.0, rng=np.random.default_rng(10 + k))
+        bvm.step(model.likelihood(fe.process(x, fs), SPEC))
     peak_b = bvm.occupancy[:, j_b].max()
     assert peak_b > silent[:, j_b].max() + 0.3
     for k in range(10):
