@@ -195,6 +195,7 @@ def test_save_and_load_in_one_call(clean_calibration, tmp_path):
     model = VisionSensorModel.from_calibration(spec, path)
     assert model.camera == clean_calibration.camera
     assert model.sigma_min_m == pytest.approx(clean_calibration.sigma_min_m(rho_m=spec.rho_max))
+    assert model.sigma_reference_m == spec.rho_max
     bad = tmp_path / "bad.json"
     bad.write_text('{"format": "bvm-stereo-calibration/2", "calibration": {"camera": {}}}')
     with pytest.raises(ValueError, match="bad.json: truncated or malformed"):

@@ -254,8 +254,9 @@ class StereoCalibration:
         return sigma_min_from_reprojection(self.camera, self.error_bound_px, rho_m=rho_m)
 
     def vision_model(self, spec, *, prior_occupancy: float | None = None, outlier_floor: float | None = None):
-        """The :class:`~bvm.vision.sensor_model.VisionSensorModel` of this pair on grid ``spec``,
-        with ``sigma_min`` at the grid's reach ``spec.rho_max`` (other options: ``VisionConfig``'s defaults)."""
+        """The :class:`~bvm.vision.sensor_model.VisionSensorModel` of this pair on grid ``spec``:
+        ``sigma_min`` at the grid's reach ``spec.rho_max``, scaled with the square of the measured
+        distance nearer in (``sigma_reference_m = spec.rho_max``); other options: ``VisionConfig``'s defaults."""
         from bvm.vision.sensor_model import VisionConfig, VisionSensorModel
 
         d = VisionConfig()
@@ -263,6 +264,7 @@ class StereoCalibration:
             spec, self.camera, sigma_min_m=self.sigma_min_m(rho_m=spec.rho_max),
             prior_occupancy=d.prior_occupancy if prior_occupancy is None else prior_occupancy,
             outlier_floor=d.outlier_floor if outlier_floor is None else outlier_floor,
+            sigma_reference_m=spec.rho_max,
         )
 
     def to_dict(self) -> dict[str, object]:
