@@ -47,12 +47,6 @@ def test_audition_fixates_the_speaker_within_about_two_seconds(runs):
     assert t_audio is not None and t_audio <= 2.5
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "issue 14: with the one-pass matcher the right quarter of the 160 px image is no longer blind "
-    "(the old left-right check invalidated it), so the vision-only run's first saccade goes left "
-    "(-13.5 deg) and puts the speaker at the field of view's edge at 0.4 s (seeds 0, 1; seed 2: "
-    "3.8 s). On the paper grid (320 px, 30 s) vision still fixates late on 3 of 4 seeds "
-    "(11.4, 10.2, 6.6 s; seed 1: 0.8 s, as with the old matcher). For the lead to decide."))
 def test_vision_alone_takes_much_longer(runs):
     t_audio = runs["audio"].metrics["time_to_first_fixation_s"]["speech"]
     t_vision = runs["vision"].metrics["time_to_first_fixation_s"]["speech"]
