@@ -37,7 +37,8 @@ def run():
         head=SimHead(sim),
         clock=SimClock(sim),
     )
-    return sim, loop, loop.run(12)
+    # 16 steps (1.6 s): long enough for the joints to travel > 20 deg under the entropy policy.
+    return sim, loop, loop.run(16)
 
 
 def test_steps_follow_simulated_time(run):
