@@ -37,7 +37,7 @@ import time
 import numpy as np
 
 from bvm import filter as bof
-from bvm.exploration import ExplorationConfig, choose_gaze
+from bvm.exploration import RETAINED_MARGIN, ExplorationConfig, ExplorationSpan, choose_gaze
 from bvm.grid import GridSpec
 from bvm.loop import (
     STAGES,
@@ -137,7 +137,7 @@ def _bench_loop(spec: GridSpec, *, cold: bool = False) -> dict[str, float]:
 
 
 def _bench_direct(spec: GridSpec, variant: str, repeats: int) -> float:
-    """Median seconds of step + entropy + information gain + gradient + policy, called directly.
+    """Median seconds of step + entropy + information gain + spans + gradient + policy, called directly.
 
     ``variant``: ``"fused"`` (entropy and gain from the filter's own pass, as the loop does),
     ``"separate"`` (a second pass over both states, ``BVM.entropy_and_information_gain``),
@@ -147,6 +147,7 @@ def _bench_direct(spec: GridSpec, variant: str, repeats: int) -> float:
     cfg = ExplorationConfig()
     liks = [_vision_likelihood(spec, rng, 0.0), np.ones((2, *spec.shape), np.float32)]
     bvm = BVM(spec)
+    span = ExplorationSpan(spec, config=cfg)
     state = np.array(bvm.state)
     H = np.empty(spec.shape, dtype=np.float32)
     times = []
@@ -161,6 +162,12 @@ def _bench_direct(spec: GridSpec, variant: str, repeats: int) -> float:
             new = bof.step(state, spec, *liks, config=bvm.config, backend="numpy")
             H, _gain, _n = bof.entropy_and_information_gain(new, state, backend="numpy")
             state = new
+        span.observe(*liks)
+        if variant == "numpy":  # the retained span (bvm.exploration.retained_columns) in NumPy
+            kept = (np.abs(bof.occupancy(state).astype(np.float64) - 0.5) > RETAINED_MARGIN).any(axis=0)
+            float(span.weights[kept].sum())
+        else:
+            span.retained(bvm.state)
         grad = bof.entropy_gradient(H, spec)
         choose_gaze(grad, spec, heading=(0.0, 0.0), config=cfg)
         if r:  # the first call warms up

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from bvm.experiment import ExperimentConfig, run_experiment
+from bvm.experiment import ExperimentConfig, comparison_table, run_experiment
 from bvm.experiment.metrics import first_fixation_time, in_field_of_view, occupancy_scores
 from bvm.geometry import head_rotation
 from bvm.grid import GridSpec
@@ -93,6 +93,25 @@ def test_vision_run_writes_results_and_carves_free_space(tmp_path):
     assert loaded.spec == SMALL_GRID
     rows = (out / "diagnostics.csv").read_text().strip().splitlines()
     assert len(rows) == 11 and "vision" in rows[1]
+
+
+def test_metrics_show_memory_and_audition_and_the_comparison_table_reads_them(tmp_path):
+    res = {m: run_experiment(small_config(modality=m, duration_s=2.0), tmp_path / m, figures=False)
+           for m in ("audio", "vision")}
+    for r in res.values():
+        m = json.loads((r.out_dir / "metrics.json").read_text())
+        assert 0.0 <= m["retained_span_final"] <= m["exploration_span_final"] + 1e-9
+        assert m["retained_span_final"] == r.diagnostics[-1].retained_span
+        bins = m["surface_recall_by_time_since_in_view"]
+        assert list(bins) == ["in_view", "0-1s", "1-3s", "3-6s", ">6s"]
+        assert sum(b["n_columns"] for b in bins.values()) > 0
+        assert m["auditory_scores"]["sources"] == ["speech", "background", "burst"]
+        header = (r.out_dir / "diagnostics.csv").read_text().splitlines()[0].split(",")
+        assert "retained_span" in header
+    assert res["vision"].metrics["surface_recall_by_time_since_in_view"]["in_view"]["n_columns"] > 0
+    table = comparison_table(res)
+    assert table.count("| audio |") == 3 and table.count("| vision |") == 3  # one row in each of the 3 tables
+    assert "recall >6s" in table and "burst direction" in table
 
 
 def test_existing_output_folder_is_refused(tmp_path):

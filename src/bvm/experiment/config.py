@@ -17,7 +17,7 @@ from bvm.filter import FilterConfig
 from bvm.grid import GridSpec
 from bvm._config_io import checked_kwargs
 
-__all__ = ["ExperimentConfig", "MODALITY_CHOICES", "MODALITY_SETS"]
+__all__ = ["ExperimentConfig", "MODALITY_CHOICES", "MODALITY_SETS", "EQUATION_SETS"]
 
 #: The paper's three re-enactments (Fig. 11 b-d): binaural only, stereovision only, fusion.
 MODALITY_SETS: dict[str, tuple[str, ...]] = {
@@ -26,6 +26,9 @@ MODALITY_SETS: dict[str, tuple[str, ...]] = {
     "fused": ("vision", "audition"),
 }
 MODALITY_CHOICES = tuple(MODALITY_SETS)
+#: ``"bvm"``: the models as this project runs them; ``"printed"``: the paper's equations as
+#: printed where bvm departs from them (docs/design.md, "Departures from the printed equations").
+EQUATION_SETS = ("bvm", "printed")
 
 
 @dataclass(frozen=True)
@@ -63,10 +66,15 @@ class ExperimentConfig:
         None writes no recording.
     grid : GridSpec
         The map's grid (the paper's 324,000 cells by default).
-    filter : FilterConfig
-        The Bayesian Occupancy Filter's parameters (``FilterConfig()``: the still velocity
-        prior and joint prediction chosen by measurement; ``FilterConfig.paper_literal()`` for
-        eq. 5 as printed).
+    equations : {"bvm", "printed"}
+        :data:`EQUATION_SETS`. ``"printed"`` runs eq. 5 with a uniform velocity prior and the
+        marginal prediction, Fig. 6 with the broad density for "no source" and no elevation
+        limit, eq. 10 with one ``sigma_min`` at every distance and the occlusion model with its
+        fixed prior ``u`` for every cell (the comparison baseline of ``benchmarks/bench_memory.py``).
+    filter : FilterConfig or None
+        The Bayesian Occupancy Filter's parameters; None: the equation set's (``FilterConfig()``,
+        the still velocity prior and joint prediction chosen by measurement, or
+        ``FilterConfig.paper_literal()`` for ``"printed"``).
     """
 
     scenario: str = "single_speaker"
@@ -84,7 +92,8 @@ class ExperimentConfig:
     egomotion: bool = True
     viewer_rate_hz: float | None = None
     grid: GridSpec = GridSpec()
-    filter: FilterConfig = FilterConfig()
+    equations: str = "bvm"
+    filter: FilterConfig | None = None
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITY_SETS:
@@ -111,13 +120,22 @@ class ExperimentConfig:
             raise ValueError(f"viewer_rate_hz must be a rate > 0 Hz or None, got {v!r}")
         if not isinstance(self.grid, GridSpec):
             raise TypeError(f"grid must be a GridSpec, got {type(self.grid).__name__}")
-        if not isinstance(self.filter, FilterConfig):
-            raise TypeError(f"filter must be a FilterConfig, got {type(self.filter).__name__}")
+        if self.equations not in EQUATION_SETS:
+            raise ValueError(f"equations must be one of {EQUATION_SETS}, got {self.equations!r}")
+        if self.filter is not None and not isinstance(self.filter, FilterConfig):
+            raise TypeError(f"filter must be a FilterConfig or None, got {type(self.filter).__name__}")
 
     @property
     def modalities(self) -> tuple[str, ...]:
         """The loop's modality names for this run (``bvm.loop.LoopConfig.modalities``)."""
         return MODALITY_SETS[self.modality]
+
+    @property
+    def filter_config(self) -> FilterConfig:
+        """The filter's parameters as used: :attr:`filter`, or the equation set's default."""
+        if self.filter is not None:
+            return self.filter
+        return FilterConfig.paper_literal() if self.equations == "printed" else FilterConfig()
 
     @property
     def n_steps(self) -> int:
@@ -126,7 +144,7 @@ class ExperimentConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["grid"] = self.grid.to_dict()
-        d["filter"] = self.filter.to_dict()
+        d["filter"] = None if self.filter is None else self.filter.to_dict()
         d["snapshot_times_s"] = list(self.snapshot_times_s)
         return d
 
@@ -135,6 +153,6 @@ class ExperimentConfig:
         kw = checked_kwargs(cls, d, tuples=("snapshot_times_s",))
         if "grid" in kw:
             kw["grid"] = GridSpec.from_dict(kw["grid"])
-        if "filter" in kw:
+        if kw.get("filter") is not None:
             kw["filter"] = FilterConfig.from_dict(kw["filter"])
         return cls(**kw)

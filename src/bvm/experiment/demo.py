@@ -16,6 +16,7 @@ from typing import Any
 
 from bvm.experiment.config import MODALITY_CHOICES, ExperimentConfig
 from bvm.experiment.figures import write_comparison_figures
+from bvm.experiment.metrics import RECENCY_BINS_S
 from bvm.experiment.runner import ExperimentResult, prepare_output_dir, run_experiment
 
 __all__ = ["run_demo", "comparison_table"]
@@ -31,21 +32,40 @@ def _fmt(v: Any, spec: str) -> str:
 
 
 def comparison_table(results: dict[str, ExperimentResult]) -> str:
-    """A Markdown table comparing the runs (one row per modality)."""
+    """Markdown tables comparing the runs (one row per modality): behaviour, map against ground
+    truth, memory and audition (definitions in docs/experiments.md)."""
     head = ("| run | first fixation of the speaker | mean information gain (nats/step) | final span "
-            "| precision | surface recall | free-space accuracy | loop rate incl. rendering | after sensing |")
-    lines = [head, "|" + "---|" * 9]
+            "| retained span | loop rate incl. rendering | after sensing |")
+    lines = ["Behaviour", "", head, "|" + "---|" * 7]
     for name, res in results.items():
         m = res.metrics
         fix = next(iter(m["time_to_first_fixation_s"].values()), None)
-        occ = m["occupancy_scores"]
         tm = m["timing"]
         lines.append(
             f"| {name} | {_fmt(fix, 's')} | {_fmt(m['information_gain_mean_nats'], '.4f')} "
-            f"| {_fmt(m['exploration_span_final'], '.3f')} | {_fmt(occ['precision'], '.3f')} "
-            f"| {_fmt(occ['surface_recall'], '.3f')} | {_fmt(occ['free_accuracy'], '.3f')} "
+            f"| {_fmt(m['exploration_span_final'], '.3f')} | {_fmt(m.get('retained_span_final'), '.3f')} "
             f"| {_fmt(tm['rate_including_rendering_hz'], '.1f')} Hz | {_fmt(tm['rate_after_sensing_hz'], '.1f')} Hz |"
         )
+    bins = [label for label, _, _ in RECENCY_BINS_S]
+    lines += ["", "The map against the simulator's ground truth (surface recall within one distance cell; "
+              "by time since the direction was last in the camera's view)", "",
+              "| run | precision | surface recall | free-space accuracy | " + " | ".join(f"recall {b}" for b in bins) + " |",
+              "|" + "---|" * (4 + len(bins))]
+    for name, res in results.items():
+        m = res.metrics
+        occ = m["occupancy_scores"]
+        rec = m.get("surface_recall_by_time_since_in_view", {})
+        cells = " | ".join(
+            f"{_fmt(rec[b]['recall'], '.3f')} ({rec[b]['n_columns']})" if b in rec else "n/a" for b in bins)
+        lines.append(f"| {name} | {_fmt(occ['precision'], '.3f')} | {_fmt(occ['surface_recall'], '.3f')} "
+                     f"| {_fmt(occ['free_accuracy'], '.3f')} | {cells} |")
+    lines += ["", "Audition in the map (cells above 0.6 within 25 deg of azimuth of a true source; cells farther "
+              "than 45 deg from every source above 0.55; the noise burst's direction)", "",
+              "| run | cells > 0.6 near a source | stray cells > 0.55 | burst direction, max P(O=1) |", "|---|---|---|---|"]
+    for name, res in results.items():
+        aud = res.metrics.get("auditory_scores", {})
+        lines.append(f"| {name} | {_fmt(aud.get('share_near_sources'), '.3f')} "
+                     f"| {_fmt(aud.get('stray_raised_share'), '.3f')} | {_fmt(aud.get('marked_source_max'), '.3f')} |")
     return "\n".join(lines)
 
 

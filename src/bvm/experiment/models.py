@@ -21,6 +21,7 @@ import numpy as np
 
 from bvm.audition import AuditionConfig, BinauralSensorModel, CalibrationPlan, load_sound
 from bvm.datasets import data_dir, data_path
+from bvm.experiment.config import EQUATION_SETS
 from bvm.hrtf import HRIRSet
 from bvm.grid import GridSpec
 from bvm.sim.config import EarConfig
@@ -49,11 +50,18 @@ _SGBM_STEP = 16
 _CACHE_ENV = "BVM_CACHE_DIR"
 
 
-def vision_config(spec: GridSpec, camera: StereoCamera) -> VisionConfig:
+def vision_config(spec: GridSpec, camera: StereoCamera, *, equations: str = "bvm") -> VisionConfig:
     """The vision model's options for ``camera`` on ``spec``: ``sigma_min`` at the map's reach,
-    scaled with the square of the measured distance nearer in (``sigma_reference_m``)."""
+    scaled with the square of the measured distance nearer in (``sigma_reference_m``), or, with
+    ``equations="printed"``, the same ``sigma_min`` at every distance (eq. 10 as printed)."""
+    _check_equations(equations)
     sigma = sigma_min_from_reprojection(camera, SIM_REPROJECTION_ERROR_PX, rho_m=spec.rho_max)
-    return VisionConfig(sigma_min_m=sigma, sigma_reference_m=spec.rho_max)
+    return VisionConfig(sigma_min_m=sigma, sigma_reference_m=None if equations == "printed" else spec.rho_max)
+
+
+def _check_equations(equations: str) -> None:
+    if equations not in EQUATION_SETS:
+        raise ValueError(f"equations must be one of {EQUATION_SETS}, got {equations!r}")
 
 
 def matcher_config(spec: GridSpec, camera: StereoCamera) -> MatcherConfig:
@@ -101,8 +109,20 @@ def calibration_path(ears: EarConfig) -> Path:
 
 
 @lru_cache(maxsize=4)
-def binaural_model(ears: EarConfig, *, progress: bool = True) -> BinauralSensorModel:
-    """The binaural model of the simulated ``ears``: shipped, cached, or calibrated now (and cached)."""
+def binaural_model(ears: EarConfig, *, progress: bool = True, equations: str = "bvm") -> BinauralSensorModel:
+    """The binaural model of the simulated ``ears``: shipped, cached, or calibrated now (and cached).
+
+    ``equations="printed"``: Fig. 6 as printed for question 1, the broad density for "no source"
+    and no elevation limit (docs/design.md, "Departures from the printed equations").
+    """
+    _check_equations(equations)
+    model = _calibrated_model(ears, progress=progress)
+    if equations == "printed":
+        model = replace(model, config=replace(model.config, no_source_density="broad", elevation_margin_deg=180.0))
+    return model
+
+
+def _calibrated_model(ears: EarConfig, *, progress: bool) -> BinauralSensorModel:
     for path in (shipped_calibration_path(ears), calibration_path(ears)):
         if path.is_file():
             return BinauralSensorModel.load(path)

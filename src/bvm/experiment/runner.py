@@ -114,7 +114,7 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
         camera = camera.with_resolution(cfg.image_width_px, cfg.image_height_px)
     sim = Simulator(scenario, seed=cfg.seed, camera=camera)
     spec = cfg.grid
-    bvm_map = BVM(spec, config=cfg.filter)
+    bvm_map = BVM(spec, config=cfg.filter_config)
     use_vision = "vision" in cfg.modalities
     use_audition = "audition" in cfg.modalities
     configs: dict[str, Any] = {"experiment": cfg.to_dict(), "sim": sim.config.to_dict(),
@@ -122,14 +122,14 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
     vision_src = vis_model = None
     if use_vision:
         matcher = StereoMatcher(config=matcher_config(spec, sim.stereo_camera))
-        vis_cfg = vision_config(spec, sim.stereo_camera)
+        vis_cfg = vision_config(spec, sim.stereo_camera, equations=cfg.equations)
         vis_model = VisionSensorModel.from_config(spec, sim.stereo_camera, vis_cfg)
         vision_src = SimVisionSource(sim, matcher, rate_hz=cfg.vision_rate_hz, times=times)
         configs["matcher"] = matcher.config.to_dict()
         configs["vision"] = vis_cfg.to_dict()
     audio_src = aud_model = None
     if use_audition:
-        aud_model = binaural_model(sim.config.ears)
+        aud_model = binaural_model(sim.config.ears, equations=cfg.equations)
         fe_cfg = front_end_config(aud_model)
         audio_src = SimAudioSource(sim, BinauralFrontEnd(fe_cfg), block_s=cfg.audio_block_s, times=times)
         configs["audition"] = fe_cfg.to_dict()
@@ -141,7 +141,8 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
         inertial_src = SimInertialSource(sim)
         configs["vestibular"] = vest.config.to_dict()
     loop_cfg = LoopConfig(rate_hz=cfg.rate_hz, modalities=cfg.modalities, egomotion=cfg.egomotion,
-                          min_fixation_s=cfg.min_fixation_s)
+                          min_fixation_s=cfg.min_fixation_s,
+                          occlusion_prior="fixed" if cfg.equations == "printed" else "map")
     configs["loop"] = loop_cfg.to_dict()
     head = sim.config.head
     exploration = ExplorationConfig(

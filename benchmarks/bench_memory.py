@@ -1,0 +1,102 @@
+"""The map against ground truth: memory, precision, audition (issue 11), bvm against the printed equations.
+
+Run: ``python benchmarks/bench_memory.py`` (``BVM_BENCH_QUICK=1``: one seed, 12 s, a coarser grid).
+
+The closed loop on ``single_speaker`` (audio-only, vision-only, fused), scored against the
+simulator's ground truth (definitions in docs/experiments.md), with the models as bvm runs them
+(``ExperimentConfig(equations="bvm")``) and, as the baseline measured in the same run, the
+paper's equations as printed (``equations="printed"``: uniform velocity prior and marginal
+prediction, Fig. 6's broad density, one ``sigma_min`` at every distance, the occlusion model's
+fixed prior). Printed per modality and equation set: the mean over the seeds (and the range) of
+the scores the issue sets targets for, and the loop rate after sensing; the targets are listed
+under the table. The full run (10 seeds x 3 modalities x 2 equation sets x 30 s, paper grid) takes
+about an hour on two cores.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bvm.experiment import ExperimentConfig, run_experiment
+from bvm.grid import GridSpec
+
+QUICK = os.environ.get("BVM_BENCH_QUICK", "") not in ("", "0")
+SEEDS = (0,) if QUICK else tuple(range(10))
+DURATION_S = 12.0 if QUICK else 30.0
+GRID = GridSpec(n_rho=10, d_theta_deg=3.0, d_phi_deg=4.0) if QUICK else GridSpec()
+EQUATIONS = ("bvm", "printed")
+MODALITIES = ("audio", "vision", "fused")
+
+
+@dataclass(frozen=True)
+class Score:
+    """One scalar pulled out of ``metrics.json``, with its table label and the issue's target."""
+
+    label: str
+    path: tuple[str, ...]
+    modalities: tuple[str, ...]
+    target: str
+
+    def get(self, metrics: dict) -> float:
+        v: object = metrics
+        for key in self.path:
+            v = v[key]  # type: ignore[index]
+        return float("nan") if v is None else float(v)  # type: ignore[arg-type]
+
+
+SCORES = (
+    Score("precision", ("occupancy_scores", "precision"), ("vision", "fused"), "fused >= 0.8"),
+    Score("surface recall (1 cell)", ("occupancy_scores", "surface_recall"), ("vision", "fused"), "fused >= 0.8"),
+    Score("free-space accuracy", ("occupancy_scores", "free_accuracy"), ("vision", "fused"), "fused >= 0.9"),
+    Score("recall, unseen > 6 s", ("surface_recall_by_time_since_in_view", ">6s", "recall"), ("vision", "fused"),
+          "vision >= 0.7"),
+    Score("retained span", ("retained_span_final",), MODALITIES, "-"),
+    Score("cells > 0.6 near a source", ("auditory_scores", "share_near_sources"), ("audio",), "audio >= 0.9"),
+    Score("stray cells > 0.55", ("auditory_scores", "stray_raised_share"), ("audio",), "audio <= 0.02"),
+    Score("burst direction, max P", ("auditory_scores", "marked_source_max"), ("audio", "fused"),
+          "audio > 0.8 at the end"),
+    Score("first fixation of the speaker (s)", ("time_to_first_fixation_s", "speech"), MODALITIES,
+          "audio first, vision later"),
+    Score("information gain (nats/step)", ("information_gain_mean_nats",), MODALITIES, "fused highest"),
+    Score("exploration span", ("exploration_span_final",), MODALITIES, "fused highest"),
+    Score("rate after sensing (Hz)", ("timing", "rate_after_sensing_hz"), MODALITIES, "-"),
+)
+
+
+def _fmt(values: list[float]) -> str:
+    v = np.array(values, dtype=float)
+    if np.all(np.isnan(v)):
+        return "n/a"
+    mean = np.nanmean(v)
+    if v.size == 1:
+        return f"{mean:.3f}"
+    missing = int(np.isnan(v).sum())
+    note = f", {missing} none" if missing else ""
+    return f"{mean:.3f} ({np.nanmin(v):.3f}-{np.nanmax(v):.3f}{note})"
+
+
+def main() -> None:
+    print(f"bvm memory benchmark{' (quick)' if QUICK else ''}: single_speaker, {DURATION_S:g} s, grid {GRID.shape}, "
+          f"seeds {SEEDS[0]}-{SEEDS[-1]}; mean (min-max) over seeds")
+    results: dict[tuple[str, str], list[dict]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for eq in EQUATIONS:
+            for mod in MODALITIES:
+                for seed in SEEDS:
+                    cfg = ExperimentConfig(modality=mod, duration_s=DURATION_S, seed=seed, grid=GRID, equations=eq)
+                    res = run_experiment(cfg, Path(tmp) / f"{eq}_{mod}_{seed}", figures=False)
+                    results.setdefault((eq, mod), []).append(res.metrics)
+    print("\n| score | modality | bvm | printed equations (baseline) | target |\n|---|---|---|---|---|")
+    for score in SCORES:
+        for mod in score.modalities:
+            cells = [_fmt([score.get(m) for m in results[(eq, mod)]]) for eq in EQUATIONS]
+            print(f"| {score.label} | {mod} | {cells[0]} | {cells[1]} | {score.target} |")
+
+
+if __name__ == "__main__":
+    main()
