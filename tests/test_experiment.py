@@ -114,6 +114,22 @@ def test_metrics_show_memory_and_audition_and_the_comparison_table_reads_them(tm
     assert "recall >6s" in table and "burst direction" in table
 
 
+@pytest.mark.parametrize("equations", ["bvm", "printed"])
+def test_equation_sets_reach_every_model_and_are_saved(tmp_path, equations):
+    res = run_experiment(small_config(modality="fused", equations=equations, duration_s=0.5), tmp_path / equations,
+                         figures=False)
+    cfg = json.loads((res.out_dir / "config.json").read_text())
+    printed = equations == "printed"
+    assert cfg["filter"]["prediction"] == ("marginal" if printed else "joint")
+    assert cfg["filter"]["p_still"] == pytest.approx(1.0 / 7.0 if printed else 0.99)
+    assert (cfg["vision"]["sigma_reference_m"] is None) == printed
+    assert cfg["loop"]["occlusion_prior"] == ("fixed" if printed else "map")
+    assert cfg["audition"]["no_source_density"] == ("broad" if printed else "mixture")
+    assert ExperimentConfig.from_dict(cfg["experiment"]) == res.config
+    with pytest.raises(ValueError, match="equations must be one of"):
+        ExperimentConfig(equations="typeset")
+
+
 def test_existing_output_folder_is_refused(tmp_path):
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "keep.txt").write_text("do not delete")
