@@ -2,6 +2,10 @@
 
 Run: ``python benchmarks/bench_memory.py`` (``BVM_BENCH_QUICK=1``: one seed, 12 s, a coarser grid).
 
+First, the unit-level probes of :mod:`bvm.experiment.probes` over the filter's free choices
+(velocity prior ``p_still``, prediction, ``eps``): how much of a static object seen for 2 s is
+left after 10 and 30 s out of view, and how soon a blob moving a cell per step is found. Then:
+
 The closed loop on ``single_speaker`` (audio-only, vision-only, fused), scored against the
 simulator's ground truth (definitions in docs/experiments.md), with the models as bvm runs them
 (``ExperimentConfig(equations="bvm")``) and, as the baseline measured in the same run, the
@@ -23,6 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from bvm.experiment import ExperimentConfig, run_experiment
+from bvm.experiment.probes import PROBE_RATE_HZ, moving_blob_tracking, static_object_persistence
+from bvm.filter import P_STILL_UNIFORM, FilterConfig
 from bvm.grid import GridSpec
 
 QUICK = os.environ.get("BVM_BENCH_QUICK", "") not in ("", "0")
@@ -80,8 +86,31 @@ def _fmt(values: list[float]) -> str:
     return f"{mean:.3f} ({np.nanmin(v):.3f}-{np.nanmax(v):.3f}{note})"
 
 
+P_STILL_VALUES = (P_STILL_UNIFORM, 0.9, 0.95, 0.99, 0.999)
+EPS_VALUES = (1e-3, 5e-4)
+
+
+def probe_table() -> None:
+    """Persistence and motion detection over the filter's free choices (the default row marked)."""
+    print("\n| p_still | prediction | eps | static, 10 s unseen | static, 30 s unseen "
+          "| blob found (P(+theta) > 0.8) | blob P(+theta) at 3 s |\n|---|---|---|---|---|---|---|")
+    default = FilterConfig()
+    for pred in ("marginal", "joint"):
+        for p in P_STILL_VALUES:
+            for eps in EPS_VALUES:
+                cfg = FilterConfig(p_still=p, prediction=pred, eps=eps)
+                a = static_object_persistence(cfg, seconds_unseen=10.0)
+                b = static_object_persistence(cfg, seconds_unseen=30.0)
+                p_move, _ = moving_blob_tracking(cfg, n_steps=int(3 * PROBE_RATE_HZ))
+                found = f"{(int(np.argmax(p_move > 0.8)) + 1) / PROBE_RATE_HZ:.1f} s" if (p_move > 0.8).any() else "never"
+                mark = " (default)" if cfg == default else ""
+                print(f"| {p:.3f}{mark} | {pred} | {eps:g} | {a:.3f} | {b:.3f} | {found} | {p_move[-1]:.3f} |")
+    print("targets: static > 0.8 after 10 s (aim 30 s); blob found within 1 s and followed")
+
+
 def main() -> None:
-    print(f"bvm memory benchmark{' (quick)' if QUICK else ''}: single_speaker, {DURATION_S:g} s, grid {GRID.shape}, "
+    probe_table()
+    print(f"\nbvm memory benchmark{' (quick)' if QUICK else ''}: single_speaker, {DURATION_S:g} s, grid {GRID.shape}, "
           f"seeds {SEEDS[0]}-{SEEDS[-1]}; mean (min-max) over seeds")
     results: dict[tuple[str, str], list[dict]] = {}
     with tempfile.TemporaryDirectory() as tmp:

@@ -1,7 +1,9 @@
 """The BVM as a short-term spatial memory (issue 11): static evidence persists, motion is still found.
 
-Time runs at the experiments' map rate, 10 steps a second. Likelihood ratios are those of a
-confident stereo measurement (10 for the surface, 0.1 for the free cells in front of it).
+The set-ups are :mod:`bvm.experiment.probes` (10 steps a second, the likelihood ratios of a
+confident stereo reading); the targets are the issue's: a static object seen for 2 s stays above
+0.8 for 10 s without observations (aim: 30 s), a blob moving one azimuth cell per step is found
+(``P(+theta) > 0.8``) within 1 s and followed.
 """
 
 from __future__ import annotations
@@ -10,68 +12,35 @@ import numpy as np
 import pytest
 
 from bvm import filter as bof
+from bvm.experiment.probes import (
+    PROBE_RATE_HZ,
+    RATIO,
+    free_space_in_front,
+    moving_blob_tracking,
+    static_object_persistence,
+)
 from bvm.filter import P_STILL_UNIFORM, FilterConfig
 from bvm.grid import GridSpec
 from bvm.map import BVM
 
-STEPS_PER_S = 10
 SPEC = GridSpec(n_rho=10, theta_range_deg=(-180.0, 180.0), d_theta_deg=10.0,
                 phi_range_deg=(-20.0, 20.0), d_phi_deg=4.0)
-#: A static object: distance cells 4-5, azimuth columns 16-18, elevation cells 4-5.
-OBJECT = (slice(4, 6), slice(16, 19), slice(4, 6))
-RATIO = 10.0
-
-
-def _seen_object() -> np.ndarray:
-    """The object seen by the camera: its cells occupied, the cells in front free, behind unknown."""
-    L = np.ones((2, *SPEC.shape), np.float32)
-    L[1][OBJECT] = RATIO
-    L[1][:4, 16:19, 4:6] = 1.0 / RATIO
-    return L
-
-
-def _view_elsewhere() -> np.ndarray:
-    """The gaze has left: the surroundings seen free, the object's columns out of view."""
-    L = np.ones((2, *SPEC.shape), np.float32)
-    L[1][:, 10:25, :] = 1.0 / RATIO
-    L[:, :, 16:19, 4:6] = 1.0
-    return L
-
-
-def _remember(config: FilterConfig, seconds_unseen: float) -> tuple[float, float]:
-    m = BVM(SPEC, config=config)
-    seen = _seen_object()
-    for _ in range(2 * STEPS_PER_S):  # seen for 2 s
-        m.step(seen)
-    elsewhere = _view_elsewhere()
-    for _ in range(int(seconds_unseen * STEPS_PER_S)):
-        m.step(elsewhere)
-    occ = m.occupancy
-    return float(occ[OBJECT].min()), float(occ[:4, 16:19, 4:6].max())
 
 
 @pytest.mark.parametrize("seconds", [10.0, 30.0])
 def test_static_object_persists_beside_observed_free_space(seconds):
-    occ_min, front_max = _remember(FilterConfig(), seconds)
-    assert occ_min > 0.8
-    assert front_max < 0.2  # the free space in front stays free
+    assert static_object_persistence(FilterConfig(), seconds_unseen=seconds) > 0.8
+    assert free_space_in_front(FilterConfig(), seconds_unseen=seconds) < 0.2  # and stays free
 
 
 def test_static_object_persists_without_any_observation():
-    m = BVM(SPEC)
-    seen = _seen_object()
-    for _ in range(2 * STEPS_PER_S):
-        m.step(seen)
-    for _ in range(30 * STEPS_PER_S):
-        m.predict()
-    assert float(m.occupancy[OBJECT].min()) > 0.8
+    assert static_object_persistence(FilterConfig(), seconds_unseen=30.0, surroundings_seen=False) > 0.8
 
 
 def test_the_printed_equation_forgets_within_a_second():
     """Eq. (5) as printed (uniform P(V), marginal prediction): the free neighbours' hypotheses
     move emptiness into the object; kept as the literal mode and as the contrast of the fix."""
-    occ_min, _ = _remember(FilterConfig.paper_literal(), 1.0)
-    assert occ_min < 0.2
+    assert static_object_persistence(FilterConfig.paper_literal(), seconds_unseen=1.0) < 0.2
     assert FilterConfig.paper_literal().p_still == P_STILL_UNIFORM
 
 
@@ -82,7 +51,7 @@ def test_unobserved_object_relaxes_at_the_rate_eps_sets():
     cfg = FilterConfig(outside_prior=0.5)
     m = BVM(SPEC, config=cfg)
     L = np.ones((2, *SPEC.shape), np.float32)
-    L[1][OBJECT] = RATIO
+    L[1, 4:6, 16:19, 4:6] = RATIO
     for _ in range(20):
         m.step(L)
     q0 = float(m.occupancy[4, 17, 4])
@@ -93,27 +62,10 @@ def test_unobserved_object_relaxes_at_the_rate_eps_sets():
     assert float(m.occupancy[4, 17, 4]) == pytest.approx(expected, abs=0.03)
 
 
-def _moving_blob(config: FilterConfig, n_steps: int, ratio: float = RATIO):
-    """A 2 x 2 x 2 blob moving +1 azimuth cell per step, everything else in view seen free."""
-    spec = GridSpec(n_rho=10, theta_range_deg=(-180.0, 180.0), d_theta_deg=5.0,
-                    phi_range_deg=(-20.0, 20.0), d_phi_deg=4.0)
-    m = BVM(spec, config=config)
-    p_move, occ = [], []
-    for k in range(n_steps):
-        L = np.ones((2, *spec.shape), np.float32)
-        L[1] = 1.0 / ratio
-        blob = (slice(4, 6), slice(20 + k, 22 + k), slice(4, 6))
-        L[1][blob] = ratio
-        m.step(L)
-        p_move.append(float(m.velocity[3][blob].min()))  # P(V = +theta)
-        occ.append(float(m.occupancy[blob].min()))
-    return np.array(p_move), np.array(occ)
-
-
 def test_moving_blob_is_detected_within_a_second_and_followed():
-    p_move, occ = _moving_blob(FilterConfig(), 3 * STEPS_PER_S)
+    p_move, occ = moving_blob_tracking(FilterConfig(), n_steps=int(3 * PROBE_RATE_HZ))
     first = int(np.argmax(p_move > 0.8))
-    assert p_move[first] > 0.8 and first < STEPS_PER_S
+    assert p_move[first] > 0.8 and first < PROBE_RATE_HZ
     assert np.all(p_move[first:] > 0.8)  # followed to the end
     assert np.all(occ[first:] > 0.8)
 
