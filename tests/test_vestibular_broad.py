@@ -1,40 +1,33 @@
-"""Real data: BROAD trials with optical ground truth (Laidig et al. 2021), small slices.
+"""Real data: the five shipped BROAD trials with optical ground truth (Laidig et al. 2021).
 
-The guarded figures were measured on these slices (first movement 30 s after the initial
-rest, scored on the ``movement`` samples, NaN ground-truth rows dropped); the full-trial
-table is ``benchmarks/bench_vestibular.py``.
+The default configuration was tuned on trials 01, 10 and 24 and is checked here on all five;
+06 (fast rotation) and 15 (fast translation) are held out (``benchmarks/bench_vestibular.py``
+prints the tuning and a leave-one-trial-out cross-validation). Targets (issue 13), on whole
+trials: inclination RMS <= 1.1x the best of x-io Fusion / Madgwick / Mahony (6-axis), and
+1 s rotation increments < 1 deg RMS, or <= 1.1x the best peer where no peer gets under 1 deg.
 """
+
+import shutil
+import warnings
 
 import numpy as np
 import pytest
+import scipy.io
 from scipy.spatial.transform import Rotation
 
+from bvm.datasets import data_path
 from bvm.vestibular import VestibularFilter
 from bvm.vestibular.broad import BROAD_TRIALS, load_broad_trial
 from bvm.vestibular.metrics import inclination_error_rad, increment_error_rad, score
+from bvm.vestibular.peers import PEERS, run_peer
 
 MOVEMENT_S = 30.0
-
-#: measured (particle / gaussian, default config): 01: incl 0.345 / 0.371, 1 s increments 0.367 / 0.365;
-#: 10: incl 0.469 / 0.464, 1 s increments 0.432 / 0.444 (degrees RMS). Guards leave ~25 % for noise.
-GUARDS = {
-    "01_undisturbed_slow_rotation_A": {"inclination_rms_deg": 0.45, "increment_0.1s_rms_deg": 0.2,
-                                       "increment_1s_rms_deg": 0.47},
-    "10_undisturbed_slow_translation_A": {"inclination_rms_deg": 0.6, "increment_0.1s_rms_deg": 0.21,
-                                          "increment_1s_rms_deg": 0.55},
-}
-
-
-def _slice(name):
-    tr = load_broad_trial(name)
-    k0 = int(np.flatnonzero(tr.movement)[0])
-    s = slice(0, k0 + int(MOVEMENT_S * tr.sampling_rate_hz))
-    return tr, s
+RATIO = 1.1
 
 
 @pytest.fixture(scope="module", params=BROAD_TRIALS)
 def trial(request):
-    return _slice(request.param)
+    return load_broad_trial(request.param)
 
 
 def test_loader_shapes_and_nan_rows():
@@ -49,8 +42,28 @@ def test_loader_shapes_and_nan_rows():
     up = Rotation.from_quat(tr.quat_true[k], scalar_first=True).inv().apply([0.0, 0.0, 9.81])
     assert np.degrees(np.arccos(np.dot(up, tr.accel_m_s2[k]) / np.linalg.norm(up) /
                                 np.linalg.norm(tr.accel_m_s2[k]))) < 1.0
-    with pytest.raises(ValueError, match="shipped"):
+    assert "tapping" in load_broad_trial("24_disturbed_tapping_A").description
+
+
+def test_any_trial_loads_by_path_and_bad_files_get_clear_errors(tmp_path):
+    src = data_path("imu", "broad", "15_undisturbed_fast_translation_A.mat")
+    copy = tmp_path / "15_undisturbed_fast_translation_A.mat"
+    shutil.copy(src, copy)
+    by_path, by_name = load_broad_trial(copy), load_broad_trial("15_undisturbed_fast_translation_A")
+    assert by_path.name == by_name.name and np.array_equal(by_path.gyro_rad_s, by_name.gyro_rad_s)
+    assert "fast translational" in by_path.description  # from the shipped trials.json
+    with pytest.raises(ValueError, match="shipped name"):
         load_broad_trial("99_unknown")
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        load_broad_trial(tmp_path / "missing.mat")
+    cut = tmp_path / "cut.mat"
+    cut.write_bytes(src.read_bytes()[:5000])
+    with pytest.raises(ValueError, match="cannot read|inconsistent|missing"):
+        load_broad_trial(cut)
+    other = tmp_path / "other.mat"
+    scipy.io.savemat(other, {"imu_gyr": np.zeros((5, 3))})
+    with pytest.raises(ValueError, match=r"fields \['imu_acc'"):
+        load_broad_trial(other)
 
 
 def test_metrics_against_scipy():
@@ -72,42 +85,37 @@ def test_metrics_against_scipy():
     assert np.isnan(err[2]) and np.isnan(err[5])  # windows touching the NaN row
 
 
-@pytest.mark.parametrize("method", ["particle", "gaussian"])
-def test_broad_figures_are_guarded(trial, method):
-    tr, s = trial
-    r = VestibularFilter(method=method, seed=0).run(tr.gyro_rad_s[s], tr.accel_m_s2[s], tr.t_s[s])
-    got = score(r.orientation, tr.quat_true[s], tr.movement[s], rate_hz=tr.sampling_rate_hz)
-    for key, limit in GUARDS[tr.name].items():
-        assert got[key] < limit, (key, got[key])
-    assert got["increment_1s_rms_deg"] < 1.0  # the map's angular resolution
+def _score(q, tr, s=slice(None)):
+    return score(q, tr.quat_true[s], tr.movement[s], rate_hz=tr.sampling_rate_hz)
 
 
-def test_against_imufusion_on_the_same_slice(trial):
-    imufusion = pytest.importorskip("imufusion")
-    tr, s = trial
-    fs = tr.sampling_rate_hz
-    ahrs = imufusion.Ahrs()
-    settings = imufusion.AhrsSettings()
-    settings.convention = imufusion.CONVENTION_ENU
-    settings.sample_rate = fs
-    settings.gyroscope_range = 2000.0  # deg/s, as bench_vestibular.py
-    settings.acceleration_rejection = 10.0  # deg
-    settings.rejection_timeout = int(5 * fs)  # samples
-    ahrs.set_settings(settings)
-    bias = imufusion.Bias()
-    bs = imufusion.BiasSettings()
-    bs.sample_rate = fs
-    bias.set_settings(bs)
-    gyro_deg, acc_g = np.degrees(tr.gyro_rad_s[s]), tr.accel_m_s2[s] / 9.80665
-    q_peer = np.empty((gyro_deg.shape[0], 4))
-    for k in range(gyro_deg.shape[0]):
-        ahrs.update_no_magnetometer(bias.update(gyro_deg[k]), acc_g[k])
-        q_peer[k] = ahrs.get_quaternion()
-    peer = score(q_peer, tr.quat_true[s], tr.movement[s], rate_hz=fs)
-    ours = score(VestibularFilter(method="gaussian").run(tr.gyro_rad_s[s], tr.accel_m_s2[s], tr.t_s[s]).orientation,
-                 tr.quat_true[s], tr.movement[s], rate_hz=fs)
-    assert ours["increment_0.1s_rms_deg"] < peer["increment_0.1s_rms_deg"]
-    assert ours["increment_1s_rms_deg"] < 1.05 * peer["increment_1s_rms_deg"]
-    # measured inclination ratio ours / Fusion: 1.23 on trial 01 (Fusion better), 0.60 on trial 10
-    ratio = {"01_undisturbed_slow_rotation_A": 1.35, "10_undisturbed_slow_translation_A": 0.75}[tr.name]
-    assert ours["inclination_rms_deg"] < ratio * peer["inclination_rms_deg"]
+def test_whole_trials_against_the_best_peer(trial):
+    pytest.importorskip("imufusion")
+    pytest.importorskip("ahrs")
+    tr = trial
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # real data: no unit, saturation or free-fall report is due
+        r = VestibularFilter().run(tr.gyro_rad_s, tr.accel_m_s2, tr.t_s)
+    assert not r.gyro_saturated.any()
+    ours = _score(r.orientation, tr)
+    peers = [_score(run_peer(p, tr.gyro_rad_s, tr.accel_m_s2, tr.sampling_rate_hz), tr) for p in PEERS]
+    best_incl = min(p["inclination_rms_deg"] for p in peers)
+    best_inc = min(p["increment_1s_rms_deg"] for p in peers)
+    assert ours["inclination_rms_deg"] <= RATIO * best_incl, (ours, best_incl)
+    limit = 1.0 if best_inc < 1.0 else RATIO * best_inc
+    assert ours["increment_1s_rms_deg"] < limit, (ours, best_inc)
+
+
+def test_particle_filter_agrees_with_the_gaussian_filter_on_real_data(trial):
+    tr = trial
+    k0 = int(np.flatnonzero(tr.movement)[0])
+    s = slice(0, k0 + int(MOVEMENT_S * tr.sampling_rate_hz))
+    g, a, t = tr.gyro_rad_s[s], tr.accel_m_s2[s], tr.t_s[s]
+    rp = VestibularFilter(method="particle", seed=0).run(g, a, t)
+    rg = VestibularFilter(method="gaussian").run(g, a, t)
+    sp, sg = _score(rp.orientation, tr, s), _score(rg.orientation, tr, s)
+    assert sp["inclination_rms_deg"] < 1.3 * sg["inclination_rms_deg"] + 0.1
+    assert sp["increment_1s_rms_deg"] < 1.3 * sg["increment_1s_rms_deg"] + 0.1
+    # the two reported tilt uncertainties agree within a factor 1.5 (the heading part is analytic in both)
+    ratio = np.nanmedian(np.sqrt(rp.orientation_cov_rad2[k0:, 0, 0] / rg.orientation_cov_rad2[k0:, 0, 0]))
+    assert 1 / 1.5 < ratio < 1.5

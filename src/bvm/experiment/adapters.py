@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bvm.audition import BinauralFrontEnd
+from bvm.geometry import head_rotation
 from bvm.loop import BinauralFrame, HeadPose, InertialSample, StereoFrame
 from bvm.sim.simulator import Simulator
 from bvm.vision import StereoMatcher
@@ -135,12 +136,16 @@ class SimAudioSource:
 
 
 class SimInertialSource:
-    """The IMU samples produced since the previous poll."""
+    """The IMU samples produced since the previous poll, each with the joint encoders' pose at its time."""
 
     def __init__(self, sim: Simulator) -> None:
         self.sim = sim
 
     def poll(self) -> list[InertialSample]:
         t, gyro, accel = self.sim.imu_samples()
-        return [InertialSample(t=float(t[i]), gyro=np.asarray(gyro[i]), accel=np.asarray(accel[i]))
+        if t.shape[0] == 0:
+            return []
+        joints = self.sim.head.state(t)
+        return [InertialSample(t=float(t[i]), gyro=np.asarray(gyro[i]), accel=np.asarray(accel[i]),
+                               R_EH=head_rotation(float(joints.pan[i]), float(joints.tilt[i])))
                 for i in range(t.shape[0])]

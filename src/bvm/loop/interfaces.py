@@ -92,11 +92,17 @@ class LikelihoodFrame:
 
 @dataclass(frozen=True)
 class InertialSample:
-    """One IMU sample at ``t``: angular velocity ``gyro`` (rad/s) and specific force ``accel`` (m/s^2), head frame."""
+    """One IMU sample at ``t``: angular velocity ``gyro`` (rad/s) and specific force ``accel`` (m/s^2), head frame.
+
+    ``R_EH``: the joints' head pose read from the encoders at ``t``, if the source has it (it
+    lets the egomotion learn the gyro bias during gaze shifts; without it the head pose at
+    the step is used and the joints are taken to move uniformly between steps).
+    """
 
     t: float
     gyro: NDArray[np.float64]
     accel: NDArray[np.float64]
+    R_EH: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,9 @@ The mount point ``p = R_WH r`` accelerates with ``acc_W = w_W' x p + w_W x (w_W 
 
 Measurements (what a real unit outputs):
 
-- gyro ``= w_H + bias_g + noise``  (rad/s)
+- gyro ``= log(R_WH(t - dt)^T R_WH(t)) / dt + bias_g + noise`` (rad/s): the mean body rate over
+  the sample interval ``dt = 1 / rate_hz`` ending at the sample (the delta angle a MEMS unit
+  integrates internally), which is the instantaneous ``w_H`` wherever the rate is constant
 - accelerometer: the specific force ``f_H = R_WH^T (acc_W - g_W) + bias_a + noise`` (m/s^2);
   at rest and level it reads ``(0, -g, 0)``: 9.81 m/s^2 pointing up (-Y). This is the
   gravito-inertial term ``F = G - A`` of SPEC.md section 6 with the sign of a real sensor.
@@ -41,7 +43,7 @@ from numpy.typing import NDArray
 from bvm.sim.config import ImuConfig
 from bvm.sim.head import HeadState, PanTiltHead
 
-__all__ = ["imu_truth", "head_rotations", "ImuSimulator"]
+__all__ = ["imu_truth", "head_rotations", "mean_body_rate", "ImuSimulator"]
 
 
 def head_rotations(state: HeadState) -> NDArray[np.float64]:
@@ -76,6 +78,15 @@ def imu_truth(state: HeadState, config: ImuConfig) -> tuple[NDArray[np.float64],
     return gyro, accel
 
 
+def mean_body_rate(head: PanTiltHead, t: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    """(n, 3) rad/s: the head's mean body rate over ``(t - dt, t]``, ``log(R_WH(t - dt)^T R_WH(t)) / dt``."""
+    from scipy.spatial.transform import Rotation
+
+    R0 = head_rotations(head.state(t - dt))
+    R1 = head_rotations(head.state(t))
+    return Rotation.from_matrix(np.transpose(R0, (0, 2, 1)) @ R1).as_rotvec() / dt
+
+
 class ImuSimulator:
     """Samples the unit at ``config.rate_hz`` (sample k at ``t = k / rate_hz``), with noise and biases.
 
@@ -99,8 +110,9 @@ class ImuSimulator:
         t = k / cfg.rate_hz
         if len(k) == 0:
             return t, np.zeros((0, 3)), np.zeros((0, 3))
-        gyro, accel = imu_truth(self.head.state(t), cfg)
         dt = 1.0 / cfg.rate_hz
+        _, accel = imu_truth(self.head.state(t), cfg)
+        gyro = mean_body_rate(self.head, t, dt)
         d2r = math.pi / 180.0
         rng = self._rng
         # bias random walk, then white noise: sigma = density * sqrt(rate)

@@ -11,7 +11,13 @@ increments; :mod:`~bvm.vestibular.broad` loads the BROAD benchmark trials and
 :mod:`~bvm.vestibular.metrics` scores estimates against ground truth.
 """
 
-from bvm.vestibular.bridge import R_HEAD_IMU_FLU, head_in_world, head_orientation_relative, rotation_increment
+from bvm.vestibular.bridge import (
+    R_HEAD_IMU_FLU,
+    head_in_world,
+    head_orientation_relative,
+    increment_from_rotation,
+    rotation_increment,
+)
 from bvm.vestibular.config import STANDARD_GRAVITY_M_S2, VestibularConfig
 from bvm.vestibular.filter import METHODS, VestibularEstimate, VestibularFilter, VestibularTrack
 
@@ -23,6 +29,7 @@ __all__ = [
     "METHODS",
     "STANDARD_GRAVITY_M_S2",
     "rotation_increment",
+    "increment_from_rotation",
     "head_in_world",
     "R_HEAD_IMU_FLU",
     "head_orientation_relative",

@@ -12,7 +12,9 @@ particles). Instead, a causal estimator runs ahead of the orientation filters:
   ``P_b = (1 - K) P_b``.
 
 The orientation filters subtract ``b`` and add its variance ``P_b`` to the gyro's
-measurement variance, so the bias uncertainty enters the orientation uncertainty.
+measurement variance, so the bias uncertainty enters the orientation uncertainty. When the
+bias comes from elsewhere (an IMU above pan/tilt joints: :mod:`bvm.vestibular.base`), the
+same test still detects rest (``learn=False``) for the filters' zero-velocity update.
 """
 
 from __future__ import annotations
@@ -27,15 +29,17 @@ __all__ = ["bias_step", "bias_track"]
 
 @numba.njit(cache=True)
 def bias_step(b, p, timer, gyro, gyro_valid, accel_norm, accel_valid, dt,
-              g, q_walk, gyro_density, rest_std, gyro_thr, accel_thr, min_still_s):
+              g, q_walk, gyro_density, rest_std, gyro_thr, accel_thr, min_still_s, learn=True):
     """One causal step of the bias estimator, in place.
 
     ``b`` (3,) bias rad/s, ``p`` (3,) its variance, ``timer`` (1,) seconds of continuous
     stillness so far; ``gyro`` (3,) rad/s, ``accel_norm`` m/s^2, ``dt`` s. Returns True
-    when the sample was used as a stillness measurement.
+    when the sample counts as stillness (and, with ``learn``, was used as a measurement of
+    the bias; without, ``b`` and ``p`` are left as they are).
     """
-    for i in range(3):
-        p[i] += q_walk * q_walk * dt
+    if learn:
+        for i in range(3):
+            p[i] += q_walk * q_walk * dt
     if not (gyro_valid and accel_valid):
         timer[0] = 0.0
         return False
@@ -50,6 +54,8 @@ def bias_step(b, p, timer, gyro, gyro_valid, accel_norm, accel_valid, dt,
         return False
     if timer[0] < min_still_s:
         return False
+    if not learn:
+        return True
     r = gyro_density * gyro_density / dt + rest_std * rest_std
     for i in range(3):
         k = p[i] / (p[i] + r)
@@ -60,7 +66,7 @@ def bias_step(b, p, timer, gyro, gyro_valid, accel_norm, accel_valid, dt,
 
 @numba.njit(cache=True)
 def bias_track(b0, p0, timer, gyro, gyro_valid, accel_norm, accel_valid, dt,
-               g, q_walk, gyro_density, rest_std, gyro_thr, accel_thr, min_still_s):
+               g, q_walk, gyro_density, rest_std, gyro_thr, accel_thr, min_still_s, learn=True):
     """Run :func:`bias_step` over ``n`` samples: returns ``(bias (n,3), var (n,3), still (n,))``,
     the state *after* each sample (causal); ``timer`` (1,) is updated in place.
     """
@@ -72,7 +78,7 @@ def bias_track(b0, p0, timer, gyro, gyro_valid, accel_norm, accel_valid, dt,
     still = np.zeros(n, dtype=np.bool_)
     for k in range(n):
         still[k] = bias_step(b, p, timer, gyro[k], gyro_valid[k], accel_norm[k], accel_valid[k], dt[k],
-                             g, q_walk, gyro_density, rest_std, gyro_thr, accel_thr, min_still_s)
+                             g, q_walk, gyro_density, rest_std, gyro_thr, accel_thr, min_still_s, learn)
         out_b[k] = b
         out_p[k] = p
     return out_b, out_p, still

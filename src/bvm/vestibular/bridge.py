@@ -33,7 +33,8 @@ from numpy.typing import ArrayLike, NDArray
 from bvm.geometry import is_rotation
 from bvm.vestibular import quaternion as Q
 
-__all__ = ["rotation_increment", "head_orientation_relative", "head_in_world", "R_HEAD_IMU_FLU"]
+__all__ = ["rotation_increment", "increment_from_rotation", "head_orientation_relative", "head_in_world",
+           "R_HEAD_IMU_FLU"]
 
 #: Mounting of an IMU with axes x forward, y left, z up: head X (right) = -y, Y (down) = -z, Z (forward) = x.
 R_HEAD_IMU_FLU = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
@@ -93,7 +94,20 @@ def rotation_increment(q_prev: ArrayLike, q_now: ArrayLike, *, R_head_imu: Array
         Rp = Rp @ np.swapaxes(Ep, -1, -2)
         Rn = Rn @ np.swapaxes(En, -1, -2)
     # forward axis now, in the previous frame: f = R_prev^T R_now e_z
-    f = np.einsum("...ji,...j->...i", Rp, Rn[..., :, 2])
+    return increment_from_rotation(np.swapaxes(Rp, -1, -2) @ Rn)
+
+
+def increment_from_rotation(dR: ArrayLike):
+    """``(d_theta, d_phi)`` radians of a head-frame rotation ``dR`` (…, 3, 3) from a previous pose
+    to the current one (``R_prev^T R_now``): the azimuth and elevation of the new forward axis
+    ``dR [0, 0, 1]`` in the previous frame (the sign convention of the module doc).
+
+    >>> from bvm.geometry import head_rotation
+    >>> [round(float(np.degrees(a)), 6) + 0.0 for a in increment_from_rotation(head_rotation(0.2, 0.0))]
+    [11.459156, 0.0]
+    """
+    dR = np.asarray(dR, dtype=np.float64)
+    f = dR[..., :, 2]
     d_theta = np.arctan2(f[..., 0], f[..., 2])
     d_phi = np.arctan2(-f[..., 1], np.hypot(f[..., 0], f[..., 2]))
     if d_theta.ndim == 0:

@@ -9,15 +9,16 @@ Handling of bad input (documented, never silent):
 
 - wrong shapes, non-finite or non-positive ``dt``, timestamps that are not strictly increasing
   (duplicates, out of order): ``ValueError`` naming the first bad index;
-- a NaN in a gyro sample: Omega falls back to its prior for that step (the orientation
-  holds, its uncertainty grows by ``(omega_prior_std dt)^2``); a NaN in an accelerometer
-  sample: gyro-only step; before the first usable accelerometer sample the estimate is NaN
-  (``initialized`` False);
-- accelerometer samples with ``| |a| - g | > accel_gate_m_s2``: gyro-only step (counted in
-  ``accel_used``); an accelerometer that looks like it is in g (norm near 1) warns in
-  ``update`` and raises in ``run``;
-- gyro components above ``max_plausible_rate_rad_s`` (deg/s passed as rad/s): warning;
-- saturated gyro components (if ``gyro_range_rad_s`` is set): extra variance and a warning;
+- a NaN in a gyro sample: Omega follows its prior for that step (with the ``"process"`` prior
+  the rotation goes on at the last estimated rate, decaying with ``omega_time_constant_s``); a
+  NaN in an accelerometer sample: no velocity evidence from it (the velocity's variance grows
+  by ``(g dt)^2``); before the first accelerometer sample within ``accel_gate_m_s2`` of g the
+  estimate is NaN (``initialized`` False);
+- saturated gyro components (at the known ``gyro_range_rad_s``, or at a range learnt from a
+  plateau): a censored update, and a warning once;
+- units and dead sensors, each reported once from robust statistics
+  (:mod:`bvm.vestibular.checks`): an accelerometer in g (``run`` raises), a gyro in deg/s, a
+  free fall or an all-zero accelerometer;
 - steps longer than ``max_gap_s``: integrated with a warning.
 
 >>> import numpy as np
@@ -31,6 +32,7 @@ Handling of bad input (documented, never silent):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass
@@ -39,29 +41,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bvm.vestibular import quaternion as Q
-from bvm.vestibular.bias import bias_step, bias_track
+from bvm.vestibular.bias import bias_track
+from bvm.vestibular.checks import CHECK_WINDOW_SAMPLES, G_UNITS_NORM_RANGE, InputMonitor
 from bvm.vestibular.config import VestibularConfig
-from bvm.vestibular.gaussian import eskf_init, eskf_run, eskf_step
-from bvm.vestibular.model import accel_posterior_gain, omega_posterior, step_inputs
-from bvm.vestibular.particle import (
-    liu_west_coefficients,
-    particle_init,
-    particle_propagate_weight,
-    particle_resample,
-    particle_run,
-    particle_summary,
-)
+from bvm.vestibular.gaussian import eskf_init, eskf_run
+from bvm.vestibular.model import SAT_CLIPPED, SAT_LEARNT, omega_track, saturation_state
+from bvm.vestibular.particle import liu_west_coefficients, particle_init, particle_run
 
 __all__ = ["VestibularFilter", "VestibularEstimate", "VestibularTrack", "METHODS"]
 
-#: Inference methods: the particle filter (the model's reference inference) and its Gaussian approximation.
-METHODS = ("particle", "gaussian")
-
-#: An accelerometer whose norm at rest is within this range looks like it reports g, not m/s^2.
-_G_UNITS_NORM_RANGE = (0.5, 1.5)
-
-#: Fraction of the gyro range at which a component counts as saturated.
-_SATURATION_FRACTION = 0.999  # (the same constant is inlined in model.step_inputs)
+#: Inference methods: the error-state Kalman filter and the (Rao-Blackwellised) particle filter.
+METHODS = ("gaussian", "particle")
 
 
 @dataclass(frozen=True)
@@ -71,12 +61,14 @@ class VestibularEstimate:
     orientation : (4,) body-to-world quaternion ``[w, x, y, z]`` of the IMU in the gravity-aligned world.
     orientation_cov_rad2 : (3, 3) covariance of the rotation error ``log(q_hat^-1 q)`` (IMU frame).
     angular_velocity_rad_s : (3,) and angular_velocity_cov_rad2_s2 : (3, 3), IMU frame.
-    linear_acceleration_m_s2 : (3,) posterior mean of A (IMU frame); NaN on gyro-only steps.
+    linear_acceleration_m_s2 : (3,) ``A = Upsilon - Theta^-1 [0, 0, g]`` (IMU frame); NaN without
+        an accelerometer sample.
     gyro_bias_rad_s, gyro_bias_std_rad_s : (3,) the bias estimate subtracted from the gyro.
-    accel_used : whether the accelerometer sample entered the update.
-    still : whether the sample was used as stillness evidence for the bias.
+    accel_used : whether the accelerometer sample entered the update (finite, after initialisation).
+    still : whether the sample counts as rest (bias evidence, zero-velocity update).
     initialized : False until the first usable accelerometer sample (then everything above is NaN).
     ess : effective sample size after the update (particle filter; NaN for the Gaussian method).
+    gyro_saturated : whether a gyro component was treated as saturated.
     """
 
     orientation: NDArray[np.float64]
@@ -90,6 +82,7 @@ class VestibularEstimate:
     still: bool
     initialized: bool
     ess: float
+    gyro_saturated: bool = False
 
     @property
     def rotation_matrix(self) -> NDArray[np.float64]:
@@ -120,6 +113,7 @@ class VestibularTrack:
     accel_used: NDArray[np.bool_]
     still: NDArray[np.bool_]
     ess: NDArray[np.float64]
+    gyro_saturated: NDArray[np.bool_]
 
 
 def _vec3(x: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -148,16 +142,18 @@ class VestibularFilter:
     Parameters
     ----------
     config : VestibularConfig
-    method : {"particle", "gaussian"}
-        ``"particle"``: the particle filter on quaternions (``config.n_particles``, systematic
-        resampling on low ESS with a Liu-West kernel move); ``"gaussian"``: the error-state Kalman approximation.
+    method : {"gaussian", "particle"}
+        ``"gaussian"``: the error-state Kalman filter (the default: accurate and fast);
+        ``"particle"``: the particle filter on quaternions, Rao-Blackwellised in the velocity
+        (``config.n_particles``, systematic resampling on low ESS with a Liu-West kernel move),
+        the model's sampling-based reference.
     rng : numpy.random.Generator, optional
         Randomness of the particle filter. Give ``rng`` or ``seed``, not both.
     seed : int, optional
         Seed for a fresh ``numpy.random.default_rng``; default 0 (deterministic).
     """
 
-    def __init__(self, config: VestibularConfig | None = None, *, method: str = "particle",
+    def __init__(self, config: VestibularConfig | None = None, *, method: str = "gaussian",
                  rng: np.random.Generator | None = None, seed: int | None = None) -> None:
         if config is None:
             config = VestibularConfig()
@@ -182,10 +178,14 @@ class VestibularFilter:
         self._bias = np.zeros(3)
         self._bias_var = np.full(3, c.initial_bias_std_rad_s**2)
         self._still_timer = np.zeros(1)
+        self._om_m = np.zeros(3)
+        self._om_p = np.full(3, c.omega_prior_std_rad_s**2)
+        self._sat = saturation_state(c.gyro_range_rad_s)
+        self._monitor = InputMonitor(c)
         self._initialized = False
         self._q_est = Q.IDENTITY.copy()
-        self._q = self._w = self._omega = None
-        self._P = None
+        self._q = self._w = self._omega = self._vel = self._pv = None
+        self._v = self._P = None
 
     @property
     def initialized(self) -> bool:
@@ -197,147 +197,181 @@ class VestibularFilter:
             self._warned.add(key)
             warnings.warn(message, UserWarning, stacklevel=3)
 
-    # ------------------------------------------------------------------ per-sample inputs
-    def _inputs(self, gyro: NDArray, accel: NDArray, dt: NDArray, bias: NDArray, bias_var: NDArray):
-        """Vectorised per-step inputs of the kernels: ``(omega_mean, omega_var, use_accel, r_acc)``."""
+    def _omega_args(self) -> tuple:
         c = self.config
-        gyro_ok = np.all(np.isfinite(gyro), axis=-1)
-        accel_ok = np.all(np.isfinite(accel), axis=-1)
-        corrected = np.where(gyro_ok[:, None], gyro - bias, 0.0)
-        # r_g = (sigma_g^2 + (sigma_s |Phi - b|)^2) / dt + var(b): white + rate-proportional noise + bias
-        rate2 = np.sum(corrected**2, axis=1, keepdims=True)
-        meas_var = (c.gyro_noise_density_rad_s_sqrt_hz**2 + c.gyro_scale_noise_density_sqrt_s**2 * rate2) \
-            / dt[:, None] + bias_var
-        if c.gyro_range_rad_s is not None:
-            sat = np.abs(np.where(np.isfinite(gyro), gyro, 0.0)) >= _SATURATION_FRACTION * c.gyro_range_rad_s
-            if sat.any():
-                self._warn("saturation", f"{int(sat.any(axis=1).sum())} gyro sample(s) at >= 99.9 % of "
-                           f"gyro_range_rad_s={c.gyro_range_rad_s}: treated as saturated (lower bound), "
-                           f"extra std {c.saturation_std_fraction} * range")
-                meas_var = meas_var + sat * (c.saturation_std_fraction * c.gyro_range_rad_s) ** 2
-        meas_var = np.where(gyro_ok[:, None], meas_var, np.inf)
-        # P(Omega | Phi): k = s_O^2 / (s_O^2 + r_g), mean k (Phi - b), variance k r_g
-        omega_mean, omega_var = omega_posterior(corrected, meas_var, c.omega_prior_std_rad_s)
-        norm = np.linalg.norm(np.where(accel_ok[:, None], accel, 0.0), axis=1)
-        use_accel = accel_ok & (np.abs(norm - c.gravity_m_s2) <= c.accel_gate_m_s2)
-        # Var(Upsilon | Theta) with A marginalised: (sigma_a^2 + sigma_A^2) / dt
-        r_acc = (c.accel_noise_density_m_s2_sqrt_hz**2 + c.accel_prior_density_m_s2_sqrt_hz**2) / dt
-        if c.accel_norm_scale_m_s2 is not None:
-            # scale-mixture A prior: a norm deviation d = | |Upsilon| - g | is evidence of a large A,
-            # so the per-step variance of A is widened by (1 + (d / scale)^2)
-            r_acc = r_acc * (1.0 + ((norm - c.gravity_m_s2) / c.accel_norm_scale_m_s2) ** 2)
-        return (np.ascontiguousarray(omega_mean), np.ascontiguousarray(omega_var),
-                np.ascontiguousarray(use_accel), np.ascontiguousarray(r_acc))
+        return (c.gyro_noise_density_rad_s_sqrt_hz, c.gyro_scale_noise_density_sqrt_s,
+                c.orientation_random_walk_rad_sqrt_s, c.omega_prior_std_rad_s,
+                c.omega_time_constant_s, c.omega_model == "perceptual",
+                c.gyro_range_rad_s if c.gyro_range_rad_s is not None else 0.0,
+                c.saturation_plateau_samples, c.saturation_min_rate_rad_s)
 
-    def _check_magnitudes(self, gyro: NDArray, accel_norm: NDArray) -> None:
+    def _velocity_args(self) -> tuple:
         c = self.config
-        g = np.abs(gyro[np.isfinite(gyro)])
-        if g.size and g.max() > c.max_plausible_rate_rad_s:
-            self._warn("deg", f"gyro reading {g.max():.3g} exceeds {c.max_plausible_rate_rad_s:.3g} rad/s "
-                       f"(2000 deg/s): is it in deg/s? Pass rad/s (np.radians)")
-        n = accel_norm[np.isfinite(accel_norm)]
-        lo, hi = _G_UNITS_NORM_RANGE
-        if n.size and np.any((n > lo) & (n < hi)):
-            self._warn("g", f"accelerometer norm {float(n[(n > lo) & (n < hi)][0]):.3g} m/s^2 is near 1: is it "
-                       f"in g? Pass m/s^2 (multiply by {c.gravity_m_s2})")
+        return (c.gravity_m_s2, c.accel_noise_density_m_s2_sqrt_hz, c.velocity_density_m_s_sqrt_s,
+                c.rest_velocity_density_m_s_sqrt_s)
+
+    def _saturation_warnings(self, flags: int | NDArray[np.int64]) -> None:
+        flags = np.asarray(flags)
+        c = self.config
+        if np.any(flags & SAT_LEARNT):
+            self._warn("saturation_learnt", f"gyro saturation detected: {c.saturation_plateau_samples} identical "
+                       f"readings at {self._sat[0]:.4g} rad/s; readings at >= 99.9 % of it are treated as bounds "
+                       f"(censored update) from now on. Set VestibularConfig.gyro_range_rad_s if the range is known")
+        if c.gyro_range_rad_s is not None and np.any(flags & SAT_CLIPPED):
+            self._warn("saturation", f"{int(np.count_nonzero(flags & SAT_CLIPPED))} gyro sample(s) at >= 99.9 % "
+                       f"of gyro_range_rad_s={c.gyro_range_rad_s}: treated as saturated (censored update)")
+
+    def _report(self, findings: dict[str, str]) -> None:
+        for key, msg in findings.items():
+            self._warn(key, msg)
 
     def _initialize(self, accel: NDArray) -> None:
         c = self.config
         q0 = Q.tilt_quaternion(accel)
         if self.method == "particle":
-            self._q, self._w, self._omega = particle_init(q0, c.initial_tilt_std_rad, c.n_particles, self._rng)
+            self._q, self._w, self._omega, self._vel, self._pv = particle_init(
+                q0, c.initial_tilt_std_rad, c.initial_velocity_std_m_s, c.n_particles, self._rng)
         else:
-            self._q, self._P = eskf_init(q0, c.initial_tilt_std_rad)
+            self._q, self._v, self._P = eskf_init(q0, c.initial_tilt_std_rad, c.initial_velocity_std_m_s)
         self._q_est = q0.copy()
         self._initialized = True
 
+    # ------------------------------------------------------------------ the one processing path
+    def _process(self, gyro: NDArray[np.float64], accel: NDArray[np.float64], dt: NDArray[np.float64],
+                 bias_ext: NDArray[np.float64] | None, bias_var_ext: NDArray[np.float64] | None
+                 ) -> VestibularTrack:
+        """Continue the stream with ``n`` validated samples; returns the track (``t_s`` = cumulative
+        ``dt`` from 0)."""
+        c = self.config
+        n = gyro.shape[0]
+        self._report(self._monitor.push(gyro, accel, dt))
+        gyro_ok = np.all(np.isfinite(gyro), axis=1)
+        accel_ok = np.all(np.isfinite(accel), axis=1)
+        a_norm = np.linalg.norm(np.where(accel_ok[:, None], accel, 0.0), axis=1)
+        gyro0 = np.ascontiguousarray(np.where(gyro_ok[:, None], gyro, 0.0))
+        if bias_ext is not None:
+            self._bias, self._bias_var = bias_ext.copy(), bias_var_ext.copy()
+        b, bv, still = bias_track(self._bias, self._bias_var, self._still_timer, gyro0, gyro_ok, a_norm, accel_ok, dt,
+                                  c.gravity_m_s2, c.bias_walk_density_rad_s_sqrt_s, c.gyro_noise_density_rad_s_sqrt_hz,
+                                  c.rest_motion_std_rad_s, c.rest_gyro_threshold_rad_s, c.rest_accel_threshold_m_s2,
+                                  c.rest_min_duration_s, bias_ext is None)
+        self._bias, self._bias_var = b[-1].copy(), bv[-1].copy()
+        om, ov, flags = omega_track(self._om_m, self._om_p, self._sat, gyro0, gyro_ok, dt, b, bv,
+                                    *self._omega_args())
+        self._saturation_warnings(flags)
+        acc = np.ascontiguousarray(np.where(accel_ok[:, None], accel, 0.0))
+        out_q = np.full((n, 4), np.nan)
+        out_cov = np.full((n, 3, 3), np.nan)
+        out_o = np.full((n, 3), np.nan)
+        out_ocov = np.full((n, 3, 3), np.nan)
+        out_a = np.full((n, 3), np.nan)
+        out_ess = np.full(n, np.nan)
+        used = accel_ok.copy()
+        k0 = 0
+        if not self._initialized:
+            usable = np.flatnonzero(accel_ok & (np.abs(a_norm - c.gravity_m_s2) <= c.accel_gate_m_s2))
+            k0 = int(usable[0]) if usable.size else n
+            used[:k0] = False
+            if k0 < n:
+                self._initialize(accel[k0])
+                R = Q.quat_to_matrix(self._q_est)
+                if self.method == "particle":
+                    d = Q.multiply(Q.conj(self._q_est)[None], self._q)
+                    e = 2.0 * np.where(d[:, :1] >= 0, 1.0, -1.0) * d[:, 1:]  # first-order log, as the kernel
+                    out_cov[k0], out_ess[k0] = e.T @ e / e.shape[0], float(c.n_particles)
+                else:
+                    out_cov[k0] = R.T @ self._P[:3, :3] @ R
+                out_q[k0], out_a[k0] = self._q_est, accel[k0] - R[2] * c.gravity_m_s2
+                out_o[k0], out_ocov[k0] = om[k0], np.diag(ov[k0])
+                k0 += 1
+        s = slice(k0, n)
+        if k0 < n:
+            args = (om[s], ov[s], dt[s], acc[s], accel_ok[s], still[s], *self._velocity_args())
+            if self.method == "particle":
+                lw_a, lw_h = liu_west_coefficients(c.jitter_discount)
+                res = particle_run(self._q, self._w, self._omega, self._vel, self._pv, self._q_est, *args,
+                                   c.resample_ess_fraction, lw_a, lw_h, self._rng)
+                out_q[s], out_cov[s], out_o[s], out_ocov[s], out_a[s], out_ess[s] = res[:6]
+            else:
+                out_q[s], out_cov[s], out_a[s] = eskf_run(self._q, self._v, self._P, *args)
+                out_o[s] = om[s]
+                out_ocov[s] = ov[s][:, :, None] * np.eye(3)[None]
+            self._q_est = out_q[n - 1].copy()
+        t = np.cumsum(dt) - dt[0]
+        return VestibularTrack(t, out_q, out_cov, out_o, out_ocov, out_a, b, np.sqrt(bv), used, still, out_ess,
+                               (flags & SAT_CLIPPED).astype(bool))
+
+    @staticmethod
+    def _check_dt(dt: NDArray[np.float64]) -> None:
+        bad = np.flatnonzero(~(np.isfinite(dt) & (dt > 0)))
+        if bad.size:
+            raise ValueError(f"dt_s must be finite and > 0 seconds (duplicate or out-of-order sample?); got "
+                             f"{dt[bad[0]]!r} at index {int(bad[0])}")
+
+    def _check_external_bias(self, bias: ArrayLike | None, var: ArrayLike | None):
+        if (bias is None) != (var is None):
+            raise ValueError("give both gyro_bias_rad_s and gyro_bias_var_rad2_s2, or neither")
+        if bias is None:
+            return None, None
+        b = _vec3(bias, "gyro_bias_rad_s")
+        v = _vec3(var, "gyro_bias_var_rad2_s2")
+        if not (np.all(np.isfinite(b)) and np.all(np.isfinite(v)) and np.all(v >= 0)):
+            raise ValueError("gyro_bias_rad_s must be finite and gyro_bias_var_rad2_s2 finite and >= 0 ((rad/s)^2)")
+        return b, v
+
+    def _gap_warning(self, dt: NDArray[np.float64]) -> None:
+        big = np.flatnonzero(dt > self.config.max_gap_s)
+        if big.size:
+            warnings.warn(f"{big.size} gap(s) > max_gap_s={self.config.max_gap_s} s (largest {dt.max():.3g} s at "
+                          f"index {int(big[0])}): gyro held over the gaps", UserWarning, stacklevel=3)
+
     # ------------------------------------------------------------------ streaming
-    def update(self, gyro_rad_s: ArrayLike, accel_m_s2: ArrayLike, dt_s: float) -> VestibularEstimate:
+    def update(self, gyro_rad_s: ArrayLike, accel_m_s2: ArrayLike, dt_s: float, *,
+               gyro_bias_rad_s: ArrayLike | None = None,
+               gyro_bias_var_rad2_s2: ArrayLike | None = None) -> VestibularEstimate:
         """Process one sample taken ``dt_s`` seconds after the previous one.
 
         The first usable sample initialises the tilt from the accelerometer (its ``dt_s`` and
-        gyro reading move nothing); heading starts at 0.
+        gyro reading move nothing); heading starts at 0. ``gyro_bias_rad_s`` (3,) and
+        ``gyro_bias_var_rad2_s2`` (3,): a bias estimated elsewhere (e.g. from the joint encoders,
+        :class:`bvm.vestibular.base.BaseMotion`), used instead of the filter's own stillness estimate.
         """
-        c = self.config
         gyro = _vec3(gyro_rad_s, "gyro_rad_s")
         accel = _vec3(accel_m_s2, "accel_m_s2")
         if isinstance(dt_s, (bool, np.bool_)) or not isinstance(dt_s, (int, float, np.integer, np.floating)):
             raise TypeError(f"dt_s must be a number of seconds; got {type(dt_s).__name__}")
-        dt = float(dt_s)
-        if not (math.isfinite(dt) and dt > 0):
-            raise ValueError(f"dt_s must be finite and > 0 seconds (duplicate or out-of-order sample?); got {dt}")
-        if dt > c.max_gap_s:
-            warnings.warn(f"gap of {dt:.3g} s > max_gap_s={c.max_gap_s}: gyro held over the gap", UserWarning,
-                          stacklevel=2)
-        gyro_ok = math.isfinite(gyro[0]) and math.isfinite(gyro[1]) and math.isfinite(gyro[2])
-        accel_ok = math.isfinite(accel[0]) and math.isfinite(accel[1]) and math.isfinite(accel[2])
-        a_norm = math.sqrt(accel[0] ** 2 + accel[1] ** 2 + accel[2] ** 2) if accel_ok else math.nan
-        if gyro_ok and max(abs(gyro[0]), abs(gyro[1]), abs(gyro[2])) > c.max_plausible_rate_rad_s:
-            self._check_magnitudes(gyro, np.array([a_norm]))
-        elif accel_ok and _G_UNITS_NORM_RANGE[0] < a_norm < _G_UNITS_NORM_RANGE[1]:
-            self._check_magnitudes(gyro, np.array([a_norm]))
-        still = bool(bias_step(self._bias, self._bias_var, self._still_timer, gyro, gyro_ok, a_norm, accel_ok,
-                               dt, c.gravity_m_s2, c.bias_walk_density_rad_s_sqrt_s,
-                               c.gyro_noise_density_rad_s_sqrt_hz, c.rest_motion_std_rad_s,
-                               c.rest_gyro_threshold_rad_s, c.rest_accel_threshold_m_s2, c.rest_min_duration_s))
-        om, ov = np.empty(3), np.empty(3)
-        use, r_acc, saturated = step_inputs(
-            gyro, accel, dt, self._bias, self._bias_var, c.gyro_noise_density_rad_s_sqrt_hz,
-            c.gyro_scale_noise_density_sqrt_s, c.omega_prior_std_rad_s,
-            c.gyro_range_rad_s if c.gyro_range_rad_s is not None else 0.0, c.saturation_std_fraction,
-            c.gravity_m_s2, c.accel_gate_m_s2,
-            c.accel_noise_density_m_s2_sqrt_hz**2 + c.accel_prior_density_m_s2_sqrt_hz**2,
-            c.accel_norm_scale_m_s2 if c.accel_norm_scale_m_s2 is not None else 0.0, om, ov)
-        if saturated:
-            self._warn("saturation", f"gyro sample at >= 99.9 % of gyro_range_rad_s={c.gyro_range_rad_s}: treated "
-                       f"as saturated (lower bound), extra std {c.saturation_std_fraction} * range")
-        if not self._initialized:
-            if use:
-                self._initialize(accel)
-                return self._estimate_at_init(accel, still)
-            return self._nan_estimate(still)
-        a_gain = accel_posterior_gain(c.accel_noise_density_m_s2_sqrt_hz, c.accel_prior_density_m_s2_sqrt_hz)
-        acc = accel if accel_ok else np.zeros(3)
-        A = np.empty(3)
-        if self.method == "particle":
-            n_p = self._q.shape[0]
-            eps = self._rng.standard_normal((n_p, 3))
-            ess = particle_propagate_weight(self._q, self._w, self._omega, om, ov, dt, acc, use, r_acc,
-                                            c.gravity_m_s2, eps)
-            q = np.empty(4)
-            cov = np.empty((3, 3))
-            o = np.empty(3)
-            ocov = np.empty((3, 3))
-            particle_summary(self._q, self._w, self._omega, acc, use, a_gain, c.gravity_m_s2,
-                             self._q_est, q, cov, o, ocov, A)
-            if ess < c.resample_ess_fraction * n_p:
-                a, h = liu_west_coefficients(c.jitter_discount)
-                u01 = self._rng.random()
-                z = self._rng.standard_normal((n_p, 3)) if h > 0 else eps
-                particle_resample(self._q, self._w, self._omega, q, cov, a, h, u01, z)
-        else:
-            eskf_step(self._q, self._P, om, ov, dt, acc, use, r_acc, c.gravity_m_s2, a_gain, A)
-            q, cov, o, ocov, ess = self._q.copy(), self._P.copy(), om, np.diag(ov), math.nan
-        self._q_est = q.copy()
-        return VestibularEstimate(q, cov, o, ocov, A, self._bias.copy(), np.sqrt(self._bias_var),
-                                  bool(use), still, True, float(ess))
+        dt = np.array([float(dt_s)])
+        self._check_dt(dt)
+        b, v = self._check_external_bias(gyro_bias_rad_s, gyro_bias_var_rad2_s2)
+        self._gap_warning(dt)
+        tr = self._process(gyro[None], accel[None], dt, b, v)
+        return VestibularEstimate(tr.orientation[0], tr.orientation_cov_rad2[0], tr.angular_velocity_rad_s[0],
+                                  tr.angular_velocity_cov_rad2_s2[0], tr.linear_acceleration_m_s2[0],
+                                  tr.gyro_bias_rad_s[0], tr.gyro_bias_std_rad_s[0], bool(tr.accel_used[0]),
+                                  bool(tr.still[0]), self._initialized, float(tr.ess[0]),
+                                  bool(tr.gyro_saturated[0]))
 
-    def _estimate_at_init(self, accel: NDArray, still: bool) -> VestibularEstimate:
-        c = self.config
-        if self.method == "particle":
-            d = Q.multiply(Q.conj(self._q_est)[None], self._q)
-            e = 2.0 * np.where(d[:, :1] >= 0, 1.0, -1.0) * d[:, 1:]  # first-order log, as the kernel
-            cov = e.T @ e / e.shape[0]
-            ess = float(c.n_particles)
-        else:
-            cov, ess = self._P.copy(), math.nan
-        return VestibularEstimate(self._q_est.copy(), cov, np.zeros(3), np.eye(3) * c.omega_prior_std_rad_s**2,
-                                  np.zeros(3), self._bias.copy(), np.sqrt(self._bias_var), True, still, True, ess)
-
-    def _nan_estimate(self, still: bool) -> VestibularEstimate:
-        n3, n33 = np.full(3, np.nan), np.full((3, 3), np.nan)
-        return VestibularEstimate(np.full(4, np.nan), n33, n3, n33.copy(), n3.copy(), self._bias.copy(),
-                                  np.sqrt(self._bias_var), False, still, False, math.nan)
+    def update_batch(self, gyro_rad_s: ArrayLike, accel_m_s2: ArrayLike, dt_s: ArrayLike, *,
+                     gyro_bias_rad_s: ArrayLike | None = None,
+                     gyro_bias_var_rad2_s2: ArrayLike | None = None) -> VestibularTrack:
+        """Continue the stream with ``n`` samples at once: the same as ``n`` calls of :meth:`update`
+        (``dt_s`` (n,) the step before each sample), but the kernels run over the whole chunk.
+        An external bias holds for the whole chunk. The track's ``t_s`` is the cumulative ``dt_s``
+        from 0.
+        """
+        gyro = _arr_n3(gyro_rad_s, "gyro_rad_s")
+        accel = _arr_n3(accel_m_s2, "accel_m_s2")
+        dt = np.asarray(dt_s, dtype=np.float64)
+        n = gyro.shape[0]
+        if dt.shape != (n,) or accel.shape[0] != n:
+            raise ValueError(f"gyro {gyro.shape}, accel {accel.shape} and dt_s {dt.shape} must have the same "
+                             f"number of rows n (shapes (n,3), (n,3), (n,))")
+        if n == 0:
+            raise ValueError("empty input: need at least one sample")
+        self._check_dt(dt)
+        b, v = self._check_external_bias(gyro_bias_rad_s, gyro_bias_var_rad2_s2)
+        self._gap_warning(dt)
+        return self._process(gyro, accel, dt, b, v)
 
     # ------------------------------------------------------------------ batch
     def run(self, gyro_rad_s: ArrayLike, accel_m_s2: ArrayLike, t_s: ArrayLike) -> VestibularTrack:
@@ -345,7 +379,9 @@ class VestibularFilter:
         holds the final state, so :meth:`update` can continue.
 
         ``gyro_rad_s`` (n, 3), ``accel_m_s2`` (n, 3), ``t_s`` (n,) strictly increasing seconds
-        (irregular steps are fine). Same results as calling :meth:`update` per sample.
+        (irregular steps are fine). Same results as calling :meth:`update` per sample, except
+        that an accelerometer whose median norm says "g" raises here, and that findings about a
+        recording shorter than one check window are reported.
         """
         c = self.config
         gyro = _arr_n3(gyro_rad_s, "gyro_rad_s")
@@ -367,59 +403,18 @@ class VestibularFilter:
             raise ValueError(f"t_s must be strictly increasing: t[{i}]={t[i]!r} <= t[{i - 1}]={t[i - 1]!r} "
                              f"({bad.size} such step(s)); drop duplicates / sort (np.unique) first")
         dt[0] = dt[1] if n > 1 else 1.0  # unused: the first usable sample only initialises
-        big = np.flatnonzero(dt[1:] > c.max_gap_s)
-        if big.size:
-            warnings.warn(f"{big.size} gap(s) > max_gap_s={c.max_gap_s} s (largest {dt[1:].max():.3g} s at "
-                          f"index {int(big[0]) + 1}): gyro held over the gaps", UserWarning, stacklevel=2)
-        gyro_ok = np.all(np.isfinite(gyro), axis=1)
+        self._gap_warning(dt)
         accel_ok = np.all(np.isfinite(accel), axis=1)
-        a_norm = np.where(accel_ok, np.linalg.norm(np.where(accel_ok[:, None], accel, 0.0), axis=1), np.nan)
         if accel_ok.any():
-            med = float(np.median(a_norm[accel_ok]))
-            lo, hi = _G_UNITS_NORM_RANGE
+            med = float(np.median(np.linalg.norm(accel[accel_ok], axis=1)))
+            lo, hi = G_UNITS_NORM_RANGE
             if lo < med < hi:
                 raise ValueError(f"median accelerometer norm is {med:.3g}: the accelerometer looks like it is in g; "
                                  f"pass m/s^2 (multiply by {c.gravity_m_s2})")
-        self._check_magnitudes(gyro, a_norm)
         self.reset()
-        b, bv, still = bias_track(self._bias, self._bias_var, self._still_timer, np.where(gyro_ok[:, None], gyro, 0.0), gyro_ok,
-                                  np.where(accel_ok, a_norm, 0.0), accel_ok, dt, c.gravity_m_s2,
-                                  c.bias_walk_density_rad_s_sqrt_s, c.gyro_noise_density_rad_s_sqrt_hz,
-                                  c.rest_motion_std_rad_s, c.rest_gyro_threshold_rad_s,
-                                  c.rest_accel_threshold_m_s2, c.rest_min_duration_s)
-        om, ov, use, r_acc = self._inputs(gyro, accel, dt, b, bv)
-        acc = np.ascontiguousarray(np.where(accel_ok[:, None], accel, 0.0))
-        out_q = np.full((n, 4), np.nan)
-        out_cov = np.full((n, 3, 3), np.nan)
-        out_o = np.full((n, 3), np.nan)
-        out_ocov = np.full((n, 3, 3), np.nan)
-        out_a = np.full((n, 3), np.nan)
-        out_ess = np.full(n, np.nan)
-        used = use.copy()
-        start = np.flatnonzero(use)
-        if start.size:
-            k0 = int(start[0])
-            used[:k0] = False
-            self._initialize(accel[k0])
-            e0 = self._estimate_at_init(accel[k0], bool(still[k0]))
-            out_q[k0], out_cov[k0], out_o[k0], out_ocov[k0], out_a[k0], out_ess[k0] = (
-                e0.orientation, e0.orientation_cov_rad2, e0.angular_velocity_rad_s,
-                e0.angular_velocity_cov_rad2_s2, e0.linear_acceleration_m_s2, e0.ess)
-            s = slice(k0 + 1, n)
-            a_gain = accel_posterior_gain(c.accel_noise_density_m_s2_sqrt_hz, c.accel_prior_density_m_s2_sqrt_hz)
-            if k0 + 1 < n:
-                if self.method == "particle":
-                    lw_a, lw_h = liu_west_coefficients(c.jitter_discount)
-                    res = particle_run(self._q, self._w, self._omega, self._q_est, om[s], ov[s], dt[s], acc[s],
-                                       use[s], r_acc[s], c.gravity_m_s2, a_gain, c.resample_ess_fraction,
-                                       lw_a, lw_h, self._rng)
-                    out_q[s], out_cov[s], out_o[s], out_ocov[s], out_a[s], out_ess[s] = res[:6]
-                else:
-                    qs, Ps, As = eskf_run(self._q, self._P, om[s], ov[s], dt[s], acc[s], use[s], r_acc[s],
-                                          c.gravity_m_s2, a_gain)
-                    out_q[s], out_cov[s], out_a[s] = qs, Ps, As
-                    out_o[s] = om[s]
-                    out_ocov[s] = ov[s][:, :, None] * np.eye(3)[None]
-                self._q_est = out_q[n - 1].copy()
-        self._bias, self._bias_var = b[-1].copy(), bv[-1].copy()
-        return VestibularTrack(t, out_q, out_cov, out_o, out_ocov, out_a, b, np.sqrt(bv), used, still, out_ess)
+        track = self._process(gyro, accel, dt, None, None)
+        self._report(self._monitor.flush() if n < CHECK_WINDOW_SAMPLES else {})
+        if not self._initialized:
+            self._warn("no_init", f"no accelerometer sample within accel_gate_m_s2={c.accel_gate_m_s2} of g: "
+                       f"the orientation is never initialised (all NaN)")
+        return dataclasses.replace(track, t_s=t)
