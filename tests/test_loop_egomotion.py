@@ -1,4 +1,6 @@
-"""Egomotion: turning the base while observing a static scene keeps world-fixed occupancy in place."""
+"""Egomotion: turning the base while observing a static scene keeps world-fixed occupancy in place; with
+the head's own IMU and joint encoders the map turns only for what the base really did (a still base with
+gaze shifts: no rotation; a turntable: its true rotation, from the simulator)."""
 
 from __future__ import annotations
 
@@ -118,6 +120,105 @@ def test_vestibular_egomotion_removes_joint_motion() -> None:
     total_head = math.degrees(sum(d[0] for d in d_head))
     total_base = math.degrees(sum(d[0] for d in d_base))
     assert abs(total_head) < 0.5  # joint motion removed: the base did not turn
-    # Without removal the whole turn since the first estimate shows up (first step initialises).
+    # Without removal the whole turn since the first step shows up (the map's frame is the first step's).
     assert total_base == pytest.approx(40.0 * (by_step[-1][-1].t - by_step[0][-1].t), abs=0.5)
     assert d_head[0] == (0.0, 0.0) and d_base[0] == (0.0, 0.0)
+
+
+# ------------------------------------------------------------------ the simulated head: IMU + joint encoders
+def _simulated_head(seed: int, *, duration_s: float = 30.0, turntable=None, joints_per_sample: bool = True,
+                    shifts: bool = True):
+    """The simulated pan-tilt head making random gaze shifts (every 0.5-2 s, up to 120 deg of pan and 30 of
+    tilt), its IMU (turn-on bias ~1 deg/s, noise, bias walk: bvm.sim.ImuConfig), and the egomotion driven
+    at 10 Hz as the loop drives it. Returns the per-step increments (deg), the true base yaw (deg) at each
+    step and the egomotion."""
+    from bvm.geometry import head_rotation
+    from bvm.sim.config import HeadConfig, ImuConfig
+    from bvm.sim.head import PanTiltHead
+    from bvm.sim.imu import ImuSimulator
+
+    rng = np.random.default_rng(seed)
+    head = PanTiltHead(HeadConfig(), turntable=turntable)
+    imu = ImuSimulator(ImuConfig(), head, rng=np.random.default_rng(1000 + seed))
+    ego = VestibularEgomotion(VestibularFilter())
+    increments, yaw, next_shift = [], [], 0.3
+    for k in range(int(duration_s * RATE_HZ)):
+        t_k = k / RATE_HZ
+        t, gyro, accel = imu.samples(t_k)
+        joints = head.state(t)
+        samples = [InertialSample(float(t[i]), gyro[i], accel[i],
+                                  head_rotation(joints.pan[i], joints.tilt[i]) if joints_per_sample else None)
+                   for i in range(t.shape[0])]
+        increments.append(np.degrees(ego.increment(samples, R_EH=head_rotation(*head.angles(t_k)))))
+        yaw.append(math.degrees(head.state([t_k]).yaw[0]))
+        if shifts and t_k >= next_shift:
+            head.command_gaze(math.radians(rng.uniform(-120, 120)), math.radians(rng.uniform(-30, 30)), t_now=t_k)
+            next_shift = t_k + rng.uniform(0.5, 2.0)
+    return np.array(increments), np.array(yaw), ego, imu
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_still_base_with_gaze_shifts_keeps_the_map_still(seed) -> None:
+    """Issue 13's target: accumulated map rotation <= 0.5 deg over 30 s on every seed 0-9 (the base never moves)."""
+    inc, _, ego, imu = _simulated_head(seed)
+    total = np.abs(inc.sum(axis=0))
+    assert total.max() <= 0.5, total
+    assert np.abs(inc).sum() <= 0.5  # not even transiently
+    # the bias was learnt from the gyro minus the joint rate, during the gaze shifts
+    assert np.degrees(np.abs(ego.base.bias - imu.gyro_bias)).max() < 0.1  # deg/s; turn-on bias ~1 deg/s
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_turntable_rotation_is_compensated(seed) -> None:
+    """The base oscillates by 30 deg (period 10 s) from t = 5 s while the head makes gaze shifts: the map
+    turns by the simulator's true base rotation (error bounded by the bias learnt in the first 5 s)."""
+    from bvm.sim.head import Turntable
+
+    inc, yaw, _, _ = _simulated_head(seed, turntable=Turntable(amplitude_deg=30.0, period_s=10.0, start_s=5.0))
+    err = np.cumsum(inc[:, 0]) - yaw
+    assert np.abs(err).max() < 1.5, np.abs(err).max()
+    assert np.sqrt(np.mean(err**2)) < 0.8
+    assert np.abs(np.cumsum(inc[:, 1])).max() < 1.0  # the base does not pitch
+
+
+def test_a_sudden_base_turn_is_caught_within_two_windows() -> None:
+    """20 deg/s from t = 3 s, head still: nothing before, the whole turn after (one window late)."""
+    samples = []
+    for i in range(600):  # sample i covers ((i - 1) / IMU_HZ, i / IMU_HZ]
+        rate = math.radians(20.0) if i > 300 else 0.0
+        samples.append(InertialSample(i / IMU_HZ, np.array([0.0, rate, 0.0]) + [0.01, -0.02, 0.015],
+                                      np.array([0.0, -STANDARD_GRAVITY_M_S2, 0.0]), np.eye(3)))
+    ego = VestibularEgomotion(VestibularFilter())
+    out = [ego.increment(samples[10 * k:10 * k + 10], R_EH=np.eye(3)) for k in range(60)]
+    total = np.degrees(np.cumsum([d[0] for d in out]))
+    t_step = (10 * np.arange(60) + 9) / IMU_HZ  # the last sample of each step
+    assert np.all(total[t_step <= 3.0] == 0.0)
+    late = t_step >= 3.2
+    assert total[late] == pytest.approx(20.0 * (t_step[late] - 3.0), abs=0.05)
+
+
+def test_base_window_statistics_by_hand() -> None:
+    from bvm.vestibular import VestibularConfig
+    from bvm.vestibular.base import bias_window_update, window_chi2
+
+    cfg = VestibularConfig()
+    z, b, P, T = np.array([0.02, 0.0, -0.01]), np.array([0.015, 0.001, -0.01]), np.full(3, 1e-6), 0.1
+    s2 = cfg.gyro_noise_density_rad_s_sqrt_hz**2 / T + cfg.base_model_std_rad_s**2
+    assert window_chi2(z, T, b, P, cfg) == pytest.approx(float(np.sum((z - b) ** 2 / (s2 + P))))
+    b1, P1 = bias_window_update(b, P, z, T, cfg)
+    assert np.allclose(b1, b + P / (P + s2) * (z - b)) and np.allclose(P1, P * s2 / (P + s2))
+
+
+def test_sim_inertial_source_stamps_each_sample_with_the_joint_encoders() -> None:
+    from bvm.experiment.adapters import SimInertialSource
+    from bvm.geometry import head_rotation
+    from bvm.sim.scenario import default_scenario_path, load_scenario
+    from bvm.sim.simulator import Simulator
+
+    sim = Simulator(load_scenario(default_scenario_path("single_speaker")), seed=0)
+    sim.command_gaze(math.radians(60.0), math.radians(10.0))
+    sim.advance(0.25)
+    samples = SimInertialSource(sim).poll()
+    assert len(samples) == 26
+    for s in samples[::5]:
+        assert np.allclose(s.R_EH, head_rotation(*sim.head.angles(s.t)), atol=1e-12)

@@ -1,4 +1,5 @@
-"""Inertial unit: gravity and zero rate at rest (biases within spec), pan rate, kinematics vs finite differences."""
+"""Inertial unit: gravity and zero rate at rest (biases within spec), pan rate, kinematics vs finite differences,
+the gyro as the mean rate over each sample interval."""
 
 from __future__ import annotations
 
@@ -68,3 +69,20 @@ def test_stream_is_continuous_however_sliced():
     imu = ImuSimulator(ImuConfig(), PanTiltHead(HeadConfig()), rng=np.random.default_rng(1))
     times = np.concatenate([imu.samples(t)[0] for t in (0.013, 0.05, 0.05, 0.31, 0.4, 1.0)])
     np.testing.assert_allclose(times, np.arange(101) / 100.0)
+
+
+def test_the_gyro_reads_the_mean_rate_over_each_sample_interval():
+    """Reference: the instantaneous rates (imu_truth) composed over 400 sub-steps of each interval."""
+    head = PanTiltHead(HeadConfig(), turntable=Turntable(amplitude_deg=25.0, period_s=3.0, start_s=0.05))
+    head.command_gaze(math.radians(80.0), math.radians(-30.0), t_now=0.0)  # pan and tilt accelerate together
+    imu = ImuSimulator(ImuConfig().noiseless(), head, rng=np.random.default_rng(0))
+    t, gyro, _ = imu.samples(0.6)
+    dt = 1.0 / ImuConfig().rate_hz
+    for k in (3, 17, 33, 58):  # several phases of the shift (accelerating, braking, cruising)
+        sub = np.linspace(t[k] - dt, t[k], 401)
+        w, _ = imu_truth(head.state(0.5 * (sub[1:] + sub[:-1])), ImuConfig())
+        R = Rotation.identity()
+        for wi in w:
+            R = R * Rotation.from_rotvec(wi * dt / 400)
+        np.testing.assert_allclose(gyro[k], R.as_rotvec() / dt, atol=2e-6)
+    assert np.abs(gyro[17] - imu_truth(head.state([t[17]]), ImuConfig())[0][0]).max() > 1e-3  # not the instant rate
