@@ -126,46 +126,32 @@ def test_vestibular_egomotion_removes_joint_motion() -> None:
 
 
 # ------------------------------------------------------------------ the simulated head: IMU + joint encoders
-def _simulated_head(seed: int, *, duration_s: float = 30.0, turntable=None, joints_per_sample: bool = True,
-                    shifts: bool = True):
-    """The simulated pan-tilt head making random gaze shifts (every 0.5-2 s, up to 120 deg of pan and 30 of
-    tilt), its IMU (turn-on bias ~1 deg/s, noise, bias walk: bvm.sim.ImuConfig), and the egomotion driven
-    at 10 Hz as the loop drives it. Returns the per-step increments (deg), the true base yaw (deg) at each
-    step and the egomotion."""
+def _simulated_head(seed: int, *, turntable=None, joints_per_sample: bool = True):
+    """bvm.sim.imu.gaze_shift_session (random gaze shifts every 0.5-2 s, up to 120 deg of pan and 30 of
+    tilt; the IMU's turn-on bias ~1 deg/s, noise, bias walk) fed to the egomotion at 10 Hz as the loop
+    feeds it. Returns the per-step increments (deg), the true base yaw (deg) at each step and the egomotion."""
     from bvm.geometry import head_rotation
-    from bvm.sim.config import HeadConfig, ImuConfig
-    from bvm.sim.head import PanTiltHead
-    from bvm.sim.imu import ImuSimulator
+    from bvm.sim.imu import gaze_shift_session
 
-    rng = np.random.default_rng(seed)
-    head = PanTiltHead(HeadConfig(), turntable=turntable)
-    imu = ImuSimulator(ImuConfig(), head, rng=np.random.default_rng(1000 + seed))
     ego = VestibularEgomotion(VestibularFilter())
-    increments, yaw, next_shift = [], [], 0.3
-    for k in range(int(duration_s * RATE_HZ)):
-        t_k = k / RATE_HZ
-        t, gyro, accel = imu.samples(t_k)
-        joints = head.state(t)
-        samples = [InertialSample(float(t[i]), gyro[i], accel[i],
-                                  head_rotation(joints.pan[i], joints.tilt[i]) if joints_per_sample else None)
-                   for i in range(t.shape[0])]
-        increments.append(np.degrees(ego.increment(samples, R_EH=head_rotation(*head.angles(t_k)))))
-        yaw.append(math.degrees(head.state([t_k]).yaw[0]))
-        if shifts and t_k >= next_shift:
-            head.command_gaze(math.radians(rng.uniform(-120, 120)), math.radians(rng.uniform(-30, 30)), t_now=t_k)
-            next_shift = t_k + rng.uniform(0.5, 2.0)
-    return np.array(increments), np.array(yaw), ego, imu
+    increments, yaw = [], []
+    for st in gaze_shift_session(seed, duration_s=30.0, step_rate_hz=RATE_HZ, turntable=turntable):
+        samples = [InertialSample(float(st.sample_t_s[i]), st.gyro_rad_s[i], st.accel_m_s2[i],
+                                  head_rotation(st.pan_rad[i], st.tilt_rad[i]) if joints_per_sample else None)
+                   for i in range(st.sample_t_s.shape[0])]
+        increments.append(np.degrees(ego.increment(samples, R_EH=head_rotation(*st.step_pan_tilt_rad))))
+        yaw.append(math.degrees(st.base_yaw_rad))
+    return np.array(increments), np.array(yaw), ego
 
 
 @pytest.mark.parametrize("seed", range(10))
 def test_still_base_with_gaze_shifts_keeps_the_map_still(seed) -> None:
     """Issue 13's target: accumulated map rotation <= 0.5 deg over 30 s on every seed 0-9 (the base never moves)."""
-    inc, _, ego, imu = _simulated_head(seed)
+    inc, _, ego = _simulated_head(seed)
     total = np.abs(inc.sum(axis=0))
     assert total.max() <= 0.5, total
     assert np.abs(inc).sum() <= 0.5  # not even transiently
-    # the bias was learnt from the gyro minus the joint rate, during the gaze shifts
-    assert np.degrees(np.abs(ego.base.bias - imu.gyro_bias)).max() < 0.1  # deg/s; turn-on bias ~1 deg/s
+    assert ego.base.mode == "still"
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -174,7 +160,7 @@ def test_turntable_rotation_is_compensated(seed) -> None:
     turns by the simulator's true base rotation (error bounded by the bias learnt in the first 5 s)."""
     from bvm.sim.head import Turntable
 
-    inc, yaw, _, _ = _simulated_head(seed, turntable=Turntable(amplitude_deg=30.0, period_s=10.0, start_s=5.0))
+    inc, yaw, _ = _simulated_head(seed, turntable=Turntable(amplitude_deg=30.0, period_s=10.0, start_s=5.0))
     err = np.cumsum(inc[:, 0]) - yaw
     assert np.abs(err).max() < 1.5, np.abs(err).max()
     assert np.sqrt(np.mean(err**2)) < 0.8
@@ -222,3 +208,25 @@ def test_sim_inertial_source_stamps_each_sample_with_the_joint_encoders() -> Non
     assert len(samples) == 26
     for s in samples[::5]:
         assert np.allclose(s.R_EH, head_rotation(*sim.head.angles(s.t)), atol=1e-12)
+
+
+def test_the_bias_is_learnt_from_the_gyro_minus_the_joint_rate_during_gaze_shifts() -> None:
+    """BaseMotion on the residuals of a session with a shift every 0.5-2 s: the bias to < 0.05 deg/s in 10 s
+    (the turn-on bias is ~1 deg/s), against the simulator's true bias."""
+    from bvm.geometry import head_rotation
+    from bvm.sim.imu import gaze_shift_session
+    from bvm.vestibular import VestibularConfig
+    from bvm.vestibular.base import BaseMotion, joint_rate
+
+    base = BaseMotion(VestibularConfig())
+    J_prev, t_prev, events = np.eye(3), 0.0, []
+    for st in gaze_shift_session(3, duration_s=10.0):
+        for i in range(st.sample_t_s.shape[0]):
+            J = head_rotation(st.pan_rad[i], st.tilt_rad[i])
+            dt = st.sample_t_s[i] - t_prev
+            if dt > 0:
+                events.append(base.push(st.gyro_rad_s[i] - joint_rate(J_prev, J, dt, np.eye(3)), dt))
+            J_prev, t_prev = J, st.sample_t_s[i]
+    assert np.degrees(np.abs(base.bias - st.gyro_bias_rad_s)).max() < 0.05
+    assert np.degrees(np.abs(st.gyro_bias_rad_s)).max() > 0.3  # there was a bias to learn
+    assert "start" not in events and events.count("still") >= 95

@@ -36,14 +36,16 @@ deviation ``density * sqrt(rate_hz)`` per sample; a turn-on bias per axis drawn 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from bvm.sim.config import ImuConfig
-from bvm.sim.head import HeadState, PanTiltHead
+from bvm.sim.config import HeadConfig, ImuConfig
+from bvm.sim.head import HeadState, PanTiltHead, Turntable
 
-__all__ = ["imu_truth", "head_rotations", "mean_body_rate", "ImuSimulator"]
+__all__ = ["imu_truth", "head_rotations", "mean_body_rate", "ImuSimulator", "GazeSessionStep", "gaze_shift_session"]
 
 
 def head_rotations(state: HeadState) -> NDArray[np.float64]:
@@ -124,3 +126,48 @@ class ImuSimulator:
         gyro = gyro + bg + rng.normal(0.0, cfg.gyro_noise_density_deg_s_rthz * d2r * math.sqrt(cfg.rate_hz), gyro.shape)
         accel = accel + ba + rng.normal(0.0, cfg.accel_noise_density_m_s2_rthz * math.sqrt(cfg.rate_hz), accel.shape)
         return t, gyro, accel
+
+
+@dataclass(frozen=True)
+class GazeSessionStep:
+    """One loop step of :func:`gaze_shift_session`: the IMU samples since the previous step with the joint
+    angles at their times (the encoders), the joint pose at the step; and, as ground truth, the base
+    yaw (rad) and the gyro's bias (rad/s) at the step."""
+
+    t_s: float
+    sample_t_s: NDArray[np.float64]
+    gyro_rad_s: NDArray[np.float64]
+    accel_m_s2: NDArray[np.float64]
+    pan_rad: NDArray[np.float64]
+    tilt_rad: NDArray[np.float64]
+    step_pan_tilt_rad: tuple[float, float]
+    base_yaw_rad: float
+    gyro_bias_rad_s: NDArray[np.float64]
+
+
+def gaze_shift_session(seed: int, *, duration_s: float = 30.0, step_rate_hz: float = 10.0,
+                       turntable: Turntable | None = None, imu: ImuConfig | None = None,
+                       head: HeadConfig | None = None, max_pan_deg: float = 120.0, max_tilt_deg: float = 30.0,
+                       shift_interval_s: tuple[float, float] = (0.5, 2.0)) -> Iterator[GazeSessionStep]:
+    """The simulated head making random gaze shifts (a new target every ``shift_interval_s`` seconds,
+    uniform within +-``max_pan_deg`` / +-``max_tilt_deg``), its IMU sampled, one step per
+    ``1 / step_rate_hz`` seconds: what a perception loop's egomotion sees, without rendering.
+
+    >>> steps = list(gaze_shift_session(0, duration_s=1.0))
+    >>> len(steps), steps[5].gyro_rad_s.shape
+    (10, (10, 3))
+    """
+    rng = np.random.default_rng(seed)
+    kin = PanTiltHead(HeadConfig() if head is None else head, turntable=turntable)
+    unit = ImuSimulator(ImuConfig() if imu is None else imu, kin, rng=np.random.default_rng(1000 + seed))
+    next_shift = 0.3
+    for k in range(int(round(duration_s * step_rate_hz))):
+        t_k = k / step_rate_hz
+        t, gyro, accel = unit.samples(t_k)
+        joints = kin.state(t)
+        yield GazeSessionStep(t_k, t, gyro, accel, joints.pan, joints.tilt, kin.angles(t_k),
+                              float(kin.state([t_k]).yaw[0]), unit.gyro_bias.copy())
+        if t_k >= next_shift:
+            kin.command_gaze(math.radians(rng.uniform(-max_pan_deg, max_pan_deg)),
+                             math.radians(rng.uniform(-max_tilt_deg, max_tilt_deg)), t_now=t_k)
+            next_shift = t_k + rng.uniform(*shift_interval_s)

@@ -79,8 +79,9 @@ class InputMonitor:
 
     def __init__(self, config: VestibularConfig) -> None:
         self.config = config
-        self._absmax = np.zeros(0)
-        self._norm = np.zeros(0)
+        self._absmax = np.empty(CHECK_WINDOW_SAMPLES)  # the window being filled, and how full it is
+        self._norm = np.empty(CHECK_WINDOW_SAMPLES)
+        self._fill = 0
         self._low_s = 0.0
         self._low_start = 0.0
         self._t: float | None = None
@@ -90,22 +91,25 @@ class InputMonitor:
         """Findings not reported before, after these samples (``gyro``, ``accel`` (n, 3); ``dt`` (n,) s)."""
         c = self.config
         new: dict[str, str] = {}
-        g_ok = np.all(np.isfinite(gyro), axis=1)
-        absmax = np.where(g_ok, np.max(np.abs(np.where(np.isfinite(gyro), gyro, 0.0)), axis=1), np.nan)
-        norm = np.linalg.norm(accel, axis=1)  # NaN for a missing sample
-        self._absmax = np.concatenate([self._absmax, absmax])
-        self._norm = np.concatenate([self._norm, norm])
-        w = CHECK_WINDOW_SAMPLES
-        while self._norm.shape[0] >= w:
-            for key, msg in window_findings(self._absmax[:w], self._norm[:w], c).items():
-                new.setdefault(key, msg)
-            self._absmax, self._norm = self._absmax[w:], self._norm[w:]
+        absmax = np.max(np.abs(gyro), axis=1)  # NaN for a missing sample
+        norm = np.sqrt(np.sum(accel * accel, axis=1))
+        w, k = CHECK_WINDOW_SAMPLES, 0
+        while k < norm.shape[0]:
+            m = min(w - self._fill, norm.shape[0] - k)
+            self._absmax[self._fill:self._fill + m] = absmax[k:k + m]
+            self._norm[self._fill:self._fill + m] = norm[k:k + m]
+            self._fill += m
+            k += m
+            if self._fill == w:
+                for key, msg in window_findings(self._absmax, self._norm, c).items():
+                    new.setdefault(key, msg)
+                self._fill = 0
         # seconds since the first sample, per sample
         t0 = -dt[0] if self._t is None else self._t
         t = t0 + np.cumsum(dt)
         self._t = float(t[-1])
         # sustained runs of |a| below the free-fall level (a run may continue from the previous chunk)
-        low = np.isfinite(norm) & (norm < c.free_fall_accel_m_s2)
+        low = norm < c.free_fall_accel_m_s2  # False for NaN
         if low.any():
             n = norm.shape[0]
             ld = np.where(low, dt, 0.0)
@@ -121,15 +125,17 @@ class InputMonitor:
             self._low_s, self._low_start = (float(run[-1]), float(begin[-1])) if low[-1] else (0.0, 0.0)
         else:
             self._low_s = 0.0
+        if not new:
+            return new
         new = {k: v for k, v in new.items() if k not in self.reported}
         self.reported.update(new)
         return new
 
     def flush(self) -> dict[str, str]:
         """Findings of the samples still waiting for a full window (a recording shorter than one)."""
-        if not self._norm.shape[0]:
+        if not self._fill:
             return {}
-        new = {k: v for k, v in window_findings(self._absmax, self._norm, self.config).items()
-               if k not in self.reported}
+        new = {k: v for k, v in window_findings(self._absmax[:self._fill], self._norm[:self._fill],
+                                                self.config).items() if k not in self.reported}
         self.reported.update(new)
         return new

@@ -210,8 +210,9 @@ class VestibularFilter:
         return (c.gravity_m_s2, c.accel_noise_density_m_s2_sqrt_hz, c.velocity_density_m_s_sqrt_s,
                 c.rest_velocity_density_m_s_sqrt_s)
 
-    def _saturation_warnings(self, flags: int | NDArray[np.int64]) -> None:
-        flags = np.asarray(flags)
+    def _saturation_warnings(self, flags: NDArray[np.int64]) -> None:
+        if not flags.any():
+            return
         c = self.config
         if np.any(flags & SAT_LEARNT):
             self._warn("saturation_learnt", f"gyro saturation detected: {c.saturation_plateau_samples} identical "
@@ -247,7 +248,8 @@ class VestibularFilter:
         self._report(self._monitor.push(gyro, accel, dt))
         gyro_ok = np.all(np.isfinite(gyro), axis=1)
         accel_ok = np.all(np.isfinite(accel), axis=1)
-        a_norm = np.linalg.norm(np.where(accel_ok[:, None], accel, 0.0), axis=1)
+        acc = np.ascontiguousarray(np.where(accel_ok[:, None], accel, 0.0))
+        a_norm = np.sqrt(np.sum(acc * acc, axis=1))
         gyro0 = np.ascontiguousarray(np.where(gyro_ok[:, None], gyro, 0.0))
         if bias_ext is not None:
             self._bias, self._bias_var = bias_ext.copy(), bias_var_ext.copy()
@@ -259,7 +261,6 @@ class VestibularFilter:
         om, ov, flags = omega_track(self._om_m, self._om_p, self._sat, gyro0, gyro_ok, dt, b, bv,
                                     *self._omega_args())
         self._saturation_warnings(flags)
-        acc = np.ascontiguousarray(np.where(accel_ok[:, None], accel, 0.0))
         out_q = np.full((n, 4), np.nan)
         out_cov = np.full((n, 3, 3), np.nan)
         out_o = np.full((n, 3), np.nan)
