@@ -12,7 +12,8 @@ Tables (all figures measured in this run):
    held-out 06, 15), and a leave-one-trial-out round (each trial scored with the configuration
    tuned on the other four). The loss of a trial is its worst ratio to the issue-13 targets
    (inclination / (1.1 best peer), 1 s increments / (1 deg, or 1.1 best peer where no peer is
-   under 1 deg)); a configuration's loss is the worst over its trials, then the mean.
+   under 1 deg)), the worse of the Gaussian and the particle filter (one configuration serves
+   both); a configuration's loss is the worst over its trials, then the mean.
 3. Sample-rate independence: exact constant yaw, 1-20 rad/s for 1 s at 100 / 285.7 / 1000 Hz,
    the largest heading error of the ``"process"`` prior, of Laurens & Droulez's per-step
    ``"perceptual"`` prior (the previous model, with its rate-proportional gyro noise) and of the peers.
@@ -57,11 +58,10 @@ QUICK_MOVEMENT_S = 20.0
 TUNING_TRIALS = ("01", "10", "24")
 #: The grid of the cross-validation (the defaults are its choice on TUNING_TRIALS).
 GRID = {
-    "orientation_random_walk_rad_sqrt_s": (0.005, 0.01, 0.02, 0.04),
-    "velocity_density_m_s_sqrt_s": (0.1, 0.25, 0.5, 1.0),
-    "accel_noise_density_m_s2_sqrt_hz": (0.02, 0.05),
+    "orientation_random_walk_rad_sqrt_s": (0.0025, 0.005, 0.01, 0.02, 0.04),
+    "velocity_density_m_s_sqrt_s": (0.05, 0.1, 0.25, 0.5, 1.0),
 }
-QUICK_GRID = {"orientation_random_walk_rad_sqrt_s": (0.01, 0.02), "velocity_density_m_s_sqrt_s": (0.25, 0.5)}
+QUICK_GRID = {"orientation_random_walk_rad_sqrt_s": (0.005, 0.01), "velocity_density_m_s_sqrt_s": (0.1, 0.25)}
 RATIO = 1.1
 #: Rest before the constant rotations of table 3, seconds.
 REST_S = 3.5
@@ -145,45 +145,49 @@ def _grid_configs(base):
 
 
 def cross_validation_table(cfg, trials, limits):
-    print("\n## 2. Cross-validation of the tuned parameters (Gaussian filter)\n")
+    print("\n## 2. Cross-validation of the tuned parameters (both inference methods)\n")
     configs = list(_grid_configs(cfg))
-    losses = np.empty((len(configs), len(BROAD_TRIALS)))
+    losses = np.empty((len(configs), len(BROAD_TRIALS)))  # the worse of the two methods
     scores = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)
-        for i, (over, c) in enumerate(configs):
+        for i, (_, c) in enumerate(configs):
             for j, name in enumerate(BROAD_TRIALS):
                 tr, s = trials[name]
-                q = VestibularFilter(c).run(tr.gyro_rad_s[s], tr.accel_m_s2[s], tr.t_s[s]).orientation
-                scores[i, j] = score(q, tr.quat_true[s], tr.movement[s], rate_hz=tr.sampling_rate_hz)
-                losses[i, j] = _loss(scores[i, j], limits[name])
+                for method in ("gaussian", "particle"):
+                    q = VestibularFilter(c, method=method, seed=0).run(tr.gyro_rad_s[s], tr.accel_m_s2[s],
+                                                                      tr.t_s[s]).orientation
+                    scores[i, j, method] = score(q, tr.quat_true[s], tr.movement[s], rate_hz=tr.sampling_rate_hz)
+                losses[i, j] = max(_loss(scores[i, j, m], limits[name]) for m in ("gaussian", "particle"))
 
     def pick(cols):
         return min(range(len(configs)), key=lambda i: (losses[i, cols].max(), losses[i, cols].mean()))
 
+    def row(label, i, j):
+        g, p = scores[i, j, "gaussian"], scores[i, j, "particle"]
+        return (f"| {label} | {g['inclination_rms_deg']:.3f} / {p['inclination_rms_deg']:.3f} | "
+                f"{g['increment_1s_rms_deg']:.3f} / {p['increment_1s_rms_deg']:.3f} | {losses[i, j]:.3f} |")
+
     tune = [j for j, n in enumerate(BROAD_TRIALS) if n[:2] in TUNING_TRIALS]
     best = pick(tune)
-    print(f"{len(configs)} configurations of {list(configs[0][0])}; loss = worst ratio to the targets (<= 1: met)\n")
+    print(f"{len(configs)} configurations of {list(configs[0][0])}; the loss of a trial is the worse of the "
+          f"two methods' worst ratio to the targets (<= 1: met)\n")
     chosen = configs[best][0]
     same = all(getattr(cfg, k) == v for k, v in chosen.items())
     verdict = "the defaults" if same else ("(quick mode: slices and a small grid)" if QUICK else
                                            "NOT the defaults: update VestibularConfig")
     print(f"tuned on {', '.join(TUNING_TRIALS)}: {chosen} (loss {losses[best, tune].max():.3f}); {verdict}\n")
-    print("| held-out trial | inclination | incr 1 s | loss |")
+    print("| held-out trial | inclination gaussian / particle | incr 1 s gaussian / particle | loss |")
     print("|---|---|---|---|")
     for j, name in enumerate(BROAD_TRIALS):
         if j not in tune:
-            sc = scores[best, j]
-            print(f"| {name[:2]} | {sc['inclination_rms_deg']:.3f} | {sc['increment_1s_rms_deg']:.3f} | "
-                  f"{losses[best, j]:.3f} |")
+            print(row(name[:2], best, j))
     print("\nLeave one trial out (tuned on the other four, scored on it):\n")
-    print("| trial | chosen | inclination | incr 1 s | loss |")
-    print("|---|---|---|---|---|")
+    print("| trial (chosen configuration) | inclination gaussian / particle | incr 1 s gaussian / particle | loss |")
+    print("|---|---|---|---|")
     for j, name in enumerate(BROAD_TRIALS):
         i = pick([k for k in range(len(BROAD_TRIALS)) if k != j])
-        sc = scores[i, j]
-        print(f"| {name[:2]} | {configs[i][0]} | {sc['inclination_rms_deg']:.3f} | "
-              f"{sc['increment_1s_rms_deg']:.3f} | {losses[i, j]:.3f} |")
+        print(row(f"{name[:2]} ({', '.join(f'{v:g}' for v in configs[i][0].values())})", i, j))
 
 
 def rate_table(cfg):

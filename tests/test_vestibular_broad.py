@@ -64,6 +64,8 @@ def test_any_trial_loads_by_path_and_bad_files_get_clear_errors(tmp_path):
     scipy.io.savemat(other, {"imu_gyr": np.zeros((5, 3))})
     with pytest.raises(ValueError, match=r"fields \['imu_acc'"):
         load_broad_trial(other)
+    with pytest.raises(ValueError, match="unknown peer"):
+        run_peer("kalman", np.zeros((3, 3)), np.zeros((3, 3)), 100.0)
 
 
 def test_metrics_against_scipy():

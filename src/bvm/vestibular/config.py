@@ -146,10 +146,10 @@ class VestibularConfig:
     omega_prior_std_rad_s: float = 2.0 * math.pi
     omega_time_constant_s: float = 0.5
     gyro_noise_density_rad_s_sqrt_hz: float = 1.0e-3
-    orientation_random_walk_rad_sqrt_s: float = 0.02
+    orientation_random_walk_rad_sqrt_s: float = 0.005
     gyro_scale_noise_density_sqrt_s: float = 0.0
     accel_noise_density_m_s2_sqrt_hz: float = 0.02
-    velocity_density_m_s_sqrt_s: float = 0.5
+    velocity_density_m_s_sqrt_s: float = 0.1
     rest_velocity_density_m_s_sqrt_s: float = 0.01
     initial_velocity_std_m_s: float = 0.1
     gravity_m_s2: float = STANDARD_GRAVITY_M_S2
