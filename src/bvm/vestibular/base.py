@@ -12,10 +12,10 @@ joints are known (encoders), so the residual
     z = Phi - R_HI^T omega_J = b + R_HI^T R_EH^T omega_E + noise
 
 measures the bias whenever the base is still, also during gaze shifts. Per sample ``k`` the
-joint rate is ``log(R_EH[k-1]^T R_EH[k]) / dt`` and the gyro its trapezoidal average
-``(Phi[k-1] + Phi[k]) / 2`` (exact for the piecewise-linear rates of a trapezoidal joint
-profile except at a change of acceleration, ``base_model_std_rad_s``). Over windows of
-``T = base_window_s`` the mean residual ``zbar`` is tested against a still base::
+joint rate is the mean over the sample interval, ``log(R_EH[k-1]^T R_EH[k]) / dt``, as the gyro
+sample is (:mod:`bvm.vestibular.model`); ``base_model_std_rad_s`` covers what makes them differ
+on a real head (encoder quantisation and timing). Over windows of ``T = base_window_s`` the mean
+residual ``zbar`` is tested against a still base::
 
     chi^2 = sum_i (zbar_i - b_i)^2 / (sigma_g^2 / T + P_b,i + sigma_m^2)       (3 dof)
 

@@ -94,8 +94,8 @@ class VestibularConfig:
         Length of the windows over which the gyro minus the joint-encoder rate is tested for
         base motion and, when the base is still, averaged into the bias estimate.
     base_model_std_rad_s : float
-        Std of the error of the joint-derived rate over a window (encoder quantisation, timing,
-        the integration rule at a change of joint acceleration), added to the test's variance.
+        Std of the error of the joint-derived rate averaged over a window (encoder quantisation
+        and timing), added to the test's variance and to the bias measurement's.
     base_motion_chi2 : float
         A window whose residual has ``chi^2`` (3 dof) above this is evidence of base motion;
         two such windows in a row start a base movement...

@@ -33,7 +33,6 @@ Handling of bad input (documented, never silent):
 from __future__ import annotations
 
 import dataclasses
-import math
 import warnings
 from dataclasses import dataclass
 
