@@ -15,7 +15,9 @@ The mount point ``p = R_WH r`` accelerates with ``acc_W = w_W' x p + w_W x (w_W 
 
 Measurements (what a real unit outputs):
 
-- gyro ``= w_H + bias_g + noise``  (rad/s)
+- gyro ``= log(R_WH(t - dt)^T R_WH(t)) / dt + bias_g + noise`` (rad/s): the mean body rate over
+  the sample interval ``dt = 1 / rate_hz`` ending at the sample (the delta angle a MEMS unit
+  integrates internally), which is the instantaneous ``w_H`` wherever the rate is constant
 - accelerometer: the specific force ``f_H = R_WH^T (acc_W - g_W) + bias_a + noise`` (m/s^2);
   at rest and level it reads ``(0, -g, 0)``: 9.81 m/s^2 pointing up (-Y). This is the
   gravito-inertial term ``F = G - A`` of SPEC.md section 6 with the sign of a real sensor.
@@ -34,14 +36,16 @@ deviation ``density * sqrt(rate_hz)`` per sample; a turn-on bias per axis drawn 
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from bvm.sim.config import ImuConfig
-from bvm.sim.head import HeadState, PanTiltHead
+from bvm.sim.config import HeadConfig, ImuConfig
+from bvm.sim.head import HeadState, PanTiltHead, Turntable
 
-__all__ = ["imu_truth", "head_rotations", "ImuSimulator"]
+__all__ = ["imu_truth", "head_rotations", "mean_body_rate", "ImuSimulator", "GazeSessionStep", "gaze_shift_session"]
 
 
 def head_rotations(state: HeadState) -> NDArray[np.float64]:
@@ -76,6 +80,15 @@ def imu_truth(state: HeadState, config: ImuConfig) -> tuple[NDArray[np.float64],
     return gyro, accel
 
 
+def mean_body_rate(head: PanTiltHead, t: NDArray[np.float64], dt: float) -> NDArray[np.float64]:
+    """(n, 3) rad/s: the head's mean body rate over ``(t - dt, t]``, ``log(R_WH(t - dt)^T R_WH(t)) / dt``."""
+    from scipy.spatial.transform import Rotation
+
+    R0 = head_rotations(head.state(t - dt))
+    R1 = head_rotations(head.state(t))
+    return Rotation.from_matrix(np.transpose(R0, (0, 2, 1)) @ R1).as_rotvec() / dt
+
+
 class ImuSimulator:
     """Samples the unit at ``config.rate_hz`` (sample k at ``t = k / rate_hz``), with noise and biases.
 
@@ -99,8 +112,9 @@ class ImuSimulator:
         t = k / cfg.rate_hz
         if len(k) == 0:
             return t, np.zeros((0, 3)), np.zeros((0, 3))
-        gyro, accel = imu_truth(self.head.state(t), cfg)
         dt = 1.0 / cfg.rate_hz
+        _, accel = imu_truth(self.head.state(t), cfg)
+        gyro = mean_body_rate(self.head, t, dt)
         d2r = math.pi / 180.0
         rng = self._rng
         # bias random walk, then white noise: sigma = density * sqrt(rate)
@@ -112,3 +126,48 @@ class ImuSimulator:
         gyro = gyro + bg + rng.normal(0.0, cfg.gyro_noise_density_deg_s_rthz * d2r * math.sqrt(cfg.rate_hz), gyro.shape)
         accel = accel + ba + rng.normal(0.0, cfg.accel_noise_density_m_s2_rthz * math.sqrt(cfg.rate_hz), accel.shape)
         return t, gyro, accel
+
+
+@dataclass(frozen=True)
+class GazeSessionStep:
+    """One loop step of :func:`gaze_shift_session`: the IMU samples since the previous step with the joint
+    angles at their times (the encoders), the joint pose at the step; and, as ground truth, the base
+    yaw (rad) and the gyro's bias (rad/s) at the step."""
+
+    t_s: float
+    sample_t_s: NDArray[np.float64]
+    gyro_rad_s: NDArray[np.float64]
+    accel_m_s2: NDArray[np.float64]
+    pan_rad: NDArray[np.float64]
+    tilt_rad: NDArray[np.float64]
+    step_pan_tilt_rad: tuple[float, float]
+    base_yaw_rad: float
+    gyro_bias_rad_s: NDArray[np.float64]
+
+
+def gaze_shift_session(seed: int, *, duration_s: float = 30.0, step_rate_hz: float = 10.0,
+                       turntable: Turntable | None = None, imu: ImuConfig | None = None,
+                       head: HeadConfig | None = None, max_pan_deg: float = 120.0, max_tilt_deg: float = 30.0,
+                       shift_interval_s: tuple[float, float] = (0.5, 2.0)) -> Iterator[GazeSessionStep]:
+    """The simulated head making random gaze shifts (a new target every ``shift_interval_s`` seconds,
+    uniform within +-``max_pan_deg`` / +-``max_tilt_deg``), its IMU sampled, one step per
+    ``1 / step_rate_hz`` seconds: what a perception loop's egomotion sees, without rendering.
+
+    >>> steps = list(gaze_shift_session(0, duration_s=1.0))
+    >>> len(steps), steps[5].gyro_rad_s.shape
+    (10, (10, 3))
+    """
+    rng = np.random.default_rng(seed)
+    kin = PanTiltHead(HeadConfig() if head is None else head, turntable=turntable)
+    unit = ImuSimulator(ImuConfig() if imu is None else imu, kin, rng=np.random.default_rng(1000 + seed))
+    next_shift = 0.3
+    for k in range(int(round(duration_s * step_rate_hz))):
+        t_k = k / step_rate_hz
+        t, gyro, accel = unit.samples(t_k)
+        joints = kin.state(t)
+        yield GazeSessionStep(t_k, t, gyro, accel, joints.pan, joints.tilt, kin.angles(t_k),
+                              float(kin.state([t_k]).yaw[0]), unit.gyro_bias.copy())
+        if t_k >= next_shift:
+            kin.command_gaze(math.radians(rng.uniform(-max_pan_deg, max_pan_deg)),
+                             math.radians(rng.uniform(-max_tilt_deg, max_tilt_deg)), t_now=t_k)
+            next_shift = t_k + rng.uniform(*shift_interval_s)
