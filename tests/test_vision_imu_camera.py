@@ -22,6 +22,7 @@ from scipy.spatial.transform import Rotation
 from bvm.cli import main as cli_main
 from bvm.loop import VestibularEgomotion
 from bvm.sim.config import CameraConfig, ImuConfig
+from bvm.vestibular import VestibularFilter
 from bvm.vestibular.bridge import R_HEAD_IMU_FLU
 from bvm.vision.imu_camera import (
     ImuCameraConfig,
@@ -230,7 +231,7 @@ def test_result_file_feeds_the_vestibular_bridge(session, tmp_path):
     calib.save(path)
     R = load_imu_camera_calibration(path)
     np.testing.assert_allclose(R, calib.R_head_imu)
-    ego = VestibularEgomotion.from_calibration(object(), path)
+    ego = VestibularEgomotion.from_calibration(VestibularFilter(), path)
     np.testing.assert_allclose(ego.R_head_imu, calib.R_head_imu)
     d = json.loads(path.read_text())
     d["R_head_imu"] = (2 * np.eye(3)).tolist()
