@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -46,7 +47,8 @@ class VestibularEgomotion:
         Its ``update_batch(gyro, accel, dt, gyro_bias_rad_s=, gyro_bias_var_rad2_s2=)`` gives the
         orientation at each sample; its ``config`` sets the base-motion test.
     R_head_imu : (3, 3) array
-        IMU-to-head mounting rotation (``bvm.vestibular.rotation_increment``).
+        IMU-to-head mounting rotation (``bvm.vestibular.rotation_increment``); from a
+        calibration file with :meth:`from_calibration`.
     imu_on_head : bool
         True when the IMU turns with the pan/tilt joints (then their motion is removed);
         False for an IMU on the base (the joints play no part).
@@ -94,6 +96,14 @@ class VestibularEgomotion:
             moved = moved @ (self._anchor.T @ R_WE)
         self._anchor = R_WE
         return moved
+
+    @classmethod
+    def from_calibration(cls, vestibular: Any, path: str | Path, *, imu_on_head: bool = True) -> "VestibularEgomotion":
+        """The adapter with ``R_head_imu`` from a ``bvm calibrate-imu-camera`` result file
+        (:func:`bvm.vision.imu_camera.load_imu_camera_calibration`)."""
+        from bvm.vision.imu_camera import load_imu_camera_calibration
+
+        return cls(vestibular, R_head_imu=load_imu_camera_calibration(path), imu_on_head=imu_on_head)
 
     def increment(self, samples: Sequence[InertialSample], *, R_EH: NDArray[np.float64]) -> tuple[float, float]:
         R_EH = np.asarray(R_EH, dtype=np.float64)
