@@ -7,7 +7,8 @@ The readable reference is the NumPy path in :mod:`bvm.filter`; the tests check t
 two agree. Callers (``bvm.filter``) validate inputs; kernels assume:
 
 - states are normalised per cell, finite and > 0,
-- likelihood pairs are finite, >= 0 and not both zero.
+- likelihood pairs are finite, >= 0 and not both zero, the larger member of each pair in
+  ``[PAIR_MIN, PAIR_MAX]`` (``bvm.filter`` rescales pairs outside it).
 
 Performance rules followed (PERFORMANCE-NOTES.md): structure-of-arrays planes,
 ``error_model='numpy'``, no array views or tuples of arrays inside ``prange`` bodies
@@ -397,16 +398,22 @@ def update_kernel(src, dst, lik, N, floor):
 
 _BLOCK = 4096  # cells per block of the reductions (partial sums per block, then a total)
 _BIG = np.float32(np.finfo(np.float32).max)
+#: Range of a pair's larger member that the kernels take as it is: ``1 / max(x0, x1)`` is then
+#: a normal float32 (a subnormal pair would make it infinite, and the cell NaN).
+PAIR_MIN = np.float32(np.finfo(np.float32).tiny)
+PAIR_MAX = np.float32(1.0 / np.finfo(np.float32).tiny)
 
 
 @njit(parallel=True, cache=True, error_model="numpy")
 def check_likelihood_kernel(lik, N):
-    """Counts ``(non-finite, negative, both-zero, informative)`` cells of a likelihood.
+    """Counts ``(non-finite, negative, both-zero, informative, out-of-scale)`` cells of a likelihood.
 
+    A cell is *out of scale* when it is otherwise valid but the larger member of its pair lies
+    outside ``[PAIR_MIN, PAIR_MAX]`` (e.g. both subnormal): the caller rescales such pairs.
     No fastmath here: NaN must compare as NaN. Branch-free per cell so that it vectorises.
     """
     n_blocks = (N + _BLOCK - 1) // _BLOCK
-    counts = np.zeros((n_blocks, 4), dtype=np.int64)
+    counts = np.zeros((n_blocks, 5), dtype=np.int64)
     for b in prange(n_blocks):
         start = b * _BLOCK
         stop = min(start + _BLOCK, N)
@@ -414,19 +421,23 @@ def check_likelihood_kernel(lik, N):
         n_neg = 0
         n_zero = 0
         n_inf = 0
+        n_scale = 0
         for n in range(start, stop):
             x0 = lik[_U(n)]
             x1 = lik[_U(N + n)]
+            m = max(x0, x1)
             n_bad += 0 if (abs(x0) <= _BIG) & (abs(x1) <= _BIG) else 1
             n_neg += 1 if (x0 < _ZERO) | (x1 < _ZERO) else 0
             n_zero += 1 if (x0 == _ZERO) & (x1 == _ZERO) else 0
             n_inf += 1 if x0 != x1 else 0
+            n_scale += 1 if ((m > _ZERO) & (m < PAIR_MIN)) | ((m > PAIR_MAX) & (m <= _BIG)) else 0
         counts[b, 0] = n_bad
         counts[b, 1] = n_neg
         counts[b, 2] = n_zero
         counts[b, 3] = n_inf
+        counts[b, 4] = n_scale
     total = counts.sum(axis=0)
-    return total[0], total[1], total[2], total[3]
+    return total[0], total[1], total[2], total[3], total[4]
 
 
 # ---------------------------------------------------------------- entropy, divergence

@@ -183,7 +183,7 @@ class ExplorationConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "ExplorationConfig":
-        return cls(**checked_kwargs(cls, d, tuples=("pan_range_deg", "tilt_range_deg")))
+        return cls(**checked_kwargs(cls, d))
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bvm import _kernels
+from bvm._config_io import checked_kwargs
 from bvm.grid import GridSpec
 
 __all__ = [
@@ -139,11 +140,8 @@ class FilterConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "FilterConfig":
-        known = {f.name for f in fields(cls)}
-        unknown = set(d) - known
-        if unknown:
-            raise ValueError(f"unknown FilterConfig fields {sorted(unknown)}; allowed: {sorted(known)}")
-        return cls(**d)  # type: ignore[arg-type]
+        """Inverse of :meth:`to_dict`; unknown keys and wrong types are named (``bvm._config_io``)."""
+        return cls(**checked_kwargs(cls, d))
 
 
 # ------------------------------------------------------------------------- validation
@@ -176,7 +174,23 @@ def validate_state(state: NDArray, spec: GridSpec | None = None, *, name: str = 
     return np.ascontiguousarray(arr, dtype=np.float32)
 
 
+def _scaled_pairs(arr: NDArray) -> NDArray[np.float32]:
+    """Each cell's pair divided by its larger member in float64, then cast to float32.
+
+    Only the ratio ``P(Z|O=0) : P(Z|O=1)`` enters the update (eq. 6), so this changes
+    nothing a valid likelihood means, and values that float32 cannot hold (``1e50``, or a
+    pair of ``1e-45`` subnormals) keep their ratio. Invalid pairs (NaN, inf, negative, (0, 0))
+    stay invalid for the check that follows.
+    """
+    a = np.asarray(arr, dtype=np.float64)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        m = np.maximum(a[0], a[1])
+        return np.ascontiguousarray(a / np.where(m > 0.0, m, 1.0), dtype=np.float32)
+
+
 def _validate_likelihood(lik: NDArray, i: int, expected: tuple[int, ...]) -> tuple[NDArray[np.float32], int]:
+    """Check likelihood ``i`` *as the kernels will read it* (float32, after the per-cell
+    scaling), so that no value that is only bad after the conversion gets through."""
     arr = np.asarray(lik)
     if arr.dtype.kind != "f":
         raise ValueError(
@@ -184,8 +198,9 @@ def _validate_likelihood(lik: NDArray, i: int, expected: tuple[int, ...]) -> tup
         )
     if arr.shape != expected:
         raise ValueError(f"likelihood {i} must have shape {expected} (2, *spec.shape), got {arr.shape}")
-    arr = np.ascontiguousarray(arr, dtype=np.float32)
-    n_nonfinite, n_negative, n_zero, n_informative = _kernels.check_likelihood_kernel(
+    # A float64 (or other) likelihood is scaled per cell before the cast, so it cannot overflow.
+    arr = np.ascontiguousarray(arr) if arr.dtype == np.float32 else _scaled_pairs(arr)
+    n_nonfinite, n_negative, n_zero, n_informative, n_out_of_scale = _kernels.check_likelihood_kernel(
         arr.reshape(-1), arr[0].size
     )
     if n_nonfinite:
@@ -196,6 +211,10 @@ def _validate_likelihood(lik: NDArray, i: int, expected: tuple[int, ...]) -> tup
         raise ValueError(
             f"likelihood {i} has {n_zero} cells where P(Z|O=0) = P(Z|O=1) = 0 (use (1, 1) for no detection)"
         )
+    if n_out_of_scale:
+        # float32 pairs too small (subnormal) or too large for the kernels' 1 / max: rescaled copy.
+        arr = _scaled_pairs(arr)
+        n_informative = _kernels.check_likelihood_kernel(arr.reshape(-1), arr[0].size)[3]
     return arr, int(n_informative)
 
 
@@ -203,7 +222,8 @@ def validate_likelihoods(likelihoods: tuple[NDArray, ...], spec_shape: tuple[int
     """Check likelihood arrays ``(2, *spec_shape)`` and return them as C-contiguous float32.
 
     Raises ValueError for a wrong shape, a non-float dtype, NaN/inf, negative values or a
-    cell whose pair is (0, 0).
+    cell whose pair is (0, 0). Pairs float32 cannot hold as they are (values beyond its range,
+    or both members subnormal) are scaled per cell to a maximum of 1 (their ratio is kept).
     """
     if len(likelihoods) == 0:
         raise ValueError("update needs at least one likelihood array of shape (2, *spec.shape)")

@@ -32,10 +32,17 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["GridSpec", "cartesian_cell_count", "cell_count_comparison"]
+from bvm._config_io import checked_kwargs
+
+__all__ = ["GridSpec", "cartesian_cell_count", "cell_count_comparison", "MAX_CELLS"]
 
 #: Tolerance (in units of one angular step) for "the step divides the range".
 _DIVIDE_TOL = 1e-9
+#: Largest grid accepted, cells: 100 times the paper's 324,000. A BVM holds three state
+#: buffers of 14 float32 per cell (:data:`BVM_BYTES_PER_CELL`), 5.1 GiB at this size.
+MAX_CELLS = 32_400_000
+#: Bytes per cell of a :class:`bvm.map.BVM` (3 buffers x 2 x 7 float32).
+BVM_BYTES_PER_CELL = 3 * 14 * 4
 
 
 def _as_points(points: ArrayLike, name: str = "points") -> NDArray[np.float64]:
@@ -104,6 +111,13 @@ class GridSpec:
         object.__setattr__(self, "n_rho", int(self.n_rho))
         object.__setattr__(self, "n_theta", n_theta)
         object.__setattr__(self, "n_phi", n_phi)
+        n_cells = self.n_rho * n_theta * n_phi
+        if n_cells > MAX_CELLS:
+            raise ValueError(
+                f"grid of {self.n_rho} x {n_theta:,} x {n_phi:,} = {n_cells:,} cells is too big: a BVM on it "
+                f"needs {n_cells * BVM_BYTES_PER_CELL / 2**30:,.1f} GiB; the limit is {MAX_CELLS:,} cells "
+                f"({MAX_CELLS * BVM_BYTES_PER_CELL / 2**30:.1f} GiB); use larger steps or fewer partitions"
+            )
 
     @staticmethod
     def _count(name: str, rng: tuple[float, ...], step: float, limit: float) -> int:
@@ -310,15 +324,8 @@ class GridSpec:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "GridSpec":
-        return cls(
-            n_rho=int(d["n_rho"]),  # type: ignore[arg-type]
-            rho_min=float(d["rho_min"]),  # type: ignore[arg-type]
-            rho_max=float(d["rho_max"]),  # type: ignore[arg-type]
-            theta_range_deg=tuple(d["theta_range_deg"]),  # type: ignore[arg-type]
-            d_theta_deg=float(d["d_theta_deg"]),  # type: ignore[arg-type]
-            phi_range_deg=tuple(d["phi_range_deg"]),  # type: ignore[arg-type]
-            d_phi_deg=float(d["d_phi_deg"]),  # type: ignore[arg-type]
-        )
+        """Inverse of :meth:`to_dict`; unknown or missing keys and wrong types are named."""
+        return cls(**checked_kwargs(cls, d))
 
 
 def cartesian_to_spherical(

@@ -123,7 +123,4 @@ class ExperimentConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "ExperimentConfig":
-        kw = checked_kwargs(cls, d, tuples=("snapshot_times_s",))
-        if "grid" in kw:
-            kw["grid"] = GridSpec.from_dict(kw["grid"])
-        return cls(**kw)
+        return cls(**checked_kwargs(cls, d))

@@ -103,4 +103,4 @@ class LoopConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "LoopConfig":
-        return cls(**checked_kwargs(cls, d, tuples=("modalities",)))
+        return cls(**checked_kwargs(cls, d))

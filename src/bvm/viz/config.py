@@ -101,4 +101,4 @@ class VizConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "VizConfig":
-        return cls(**checked_kwargs(cls, d, tuples=("head_size_m",)))
+        return cls(**checked_kwargs(cls, d))
