@@ -17,8 +17,8 @@ def test_grid_command_prints_the_cell_count_comparison(capsys):
     "argv, message",
     [
         (["run", "no_such_scenario", "--out", "{tmp}/a"], "no shipped scenario"),
-        (["run", "single_speaker", "--duration", "0", "--out", "{tmp}/b"], "duration_s must be"),
-        (["run", "single_speaker", "--duration", "-1", "--out", "{tmp}/c"], "duration_s must be"),
+        (["run", "single_speaker", "--duration", "0", "--out", "{tmp}/b"], "--duration: must be in (0, 3600]"),
+        (["run", "single_speaker", "--duration", "-1", "--out", "{tmp}/c"], "--duration: must be in (0, 3600]"),
         (["run", "{tmp}/bad.toml", "--out", "{tmp}/d"], "not valid TOML"),
         (["run", "single_speaker", "--out", "{tmp}/full"], "--overwrite"),
         (["grid", "--rho-min", "3", "--rho-max", "2"], "must exceed rho_min"),
@@ -33,7 +33,7 @@ def test_bad_input_is_one_clear_error(argv, message, tmp_path, capsys):
     assert message in err and "Traceback" not in err
 
 
-def test_unknown_modality_is_refused_by_the_parser(tmp_path):
-    with pytest.raises(SystemExit) as exc:
-        main(["run", "single_speaker", "--modality", "smell", "--out", str(tmp_path / "o")])
-    assert exc.value.code == 2
+def test_unknown_modality_is_refused_by_the_parser(tmp_path, capsys):
+    assert main(["run", "single_speaker", "--modality", "smell", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("bvm run: error: argument --modality") and len(err.strip().splitlines()) == 1

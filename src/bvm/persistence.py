@@ -10,7 +10,7 @@ File layout (format ``"bvm-map"``, version :data:`FORMAT_VERSION`):
 
 Every file bvm writes (maps, results, figures) goes through :func:`atomic_path` /
 :func:`atomic_file`: it is written under a hidden temporary name in the target directory
-(``.NAME.PID.RANDOM.tmp``), flushed to disk and moved over the final name with
+(``.NAME.PID.RANDOM.tmp.SUFFIX``, the suffix kept for writers that go by it), flushed to disk and moved over the final name with
 :func:`os.replace`, so a reader (or a run killed midway) sees the old file or the new one,
 never half of one. The result gets the mode of the file it replaces, or ``0666`` less the
 umask for a new file (like any other file the process creates). Temporary files left by a
@@ -51,8 +51,8 @@ FORMAT_NAME = "bvm-map"
 FORMAT_VERSION = 1
 #: Largest sub-cell rotation remainder a saved map may hold, cells (BVM.rotate keeps |r| <= 0.5).
 _MAX_REMAINDER_CELLS = 0.5 + 1e-9
-#: ``.NAME.PID.TOKEN.tmp``: a temporary file of :func:`atomic_path`.
-_TEMP_RE = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.(?P<token>[0-9a-f]+)\.tmp$")
+#: ``.NAME.PID.TOKEN.tmp.SUFFIX``: a temporary file of :func:`atomic_path`.
+_TEMP_RE = re.compile(r"^\.(?P<name>.+)\.(?P<pid>\d+)\.(?P<token>[0-9a-f]{8})\.tmp(\.[^.]*)?$")
 
 
 def _new_file_mode() -> int:
@@ -106,7 +106,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     if path.is_dir():
         raise IsADirectoryError(f"cannot write {path}: it is a folder")
     clean_stale_temps(directory, path.name)
-    tmp = directory / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp"
+    tmp = directory / f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp{path.suffix}"
     try:
         mode = stat.S_IMODE(path.stat().st_mode)
     except OSError:

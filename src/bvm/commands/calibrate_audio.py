@@ -7,6 +7,8 @@ import json
 import time
 from pathlib import Path
 
+from bvm.commands._output import check_output_file
+
 NAME = "calibrate-audio"
 HELP = "calibrate the Bayesian binaural sensor model (Fig. 6) and save it to a file (.npz)"
 
@@ -22,9 +24,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from bvm.audition.calibration import calibrate_default
 
+    from bvm.persistence import atomic_path
+
+    check_output_file(args.out)  # before minutes of calibration, not after
     t0 = time.perf_counter()
     model = calibrate_default(source=args.source, quick=args.quick, progress=not args.no_progress)
-    path = model.save(args.out)
+    with atomic_path(args.out) as tmp:
+        model.save(tmp)
+    path = args.out
     print(json.dumps({"out": str(path), "source": args.source, "quick": bool(args.quick),
                       "table_shape": list(model.ild_mean_db.shape), "seconds": round(time.perf_counter() - t0, 1)},
                      indent=2))

@@ -26,11 +26,11 @@ def run(args: argparse.Namespace) -> int:
     base = replace(config_from_args(args, scenario=args.scenario, modality="fused"), snapshot_times_s=DEMO_SNAPSHOTS_S)
     results = run_demo(args.out, base=base, overwrite=args.overwrite, progress_factory=progress_bar)
     print(comparison_table(results))
-    interrupted = any(r.interrupted for r in results.values())
-    if interrupted:
-        print("interrupted: the runs so far are saved", file=sys.stderr)
+    stopped = [r for r in results.values() if r.interrupted]
+    if stopped:
+        print(f"interrupted ({stopped[0].interrupted_by}): the runs so far are saved", file=sys.stderr)
     out = Path(args.out).resolve()
     print(f"\nfinished in {time.perf_counter() - t0:.0f} s; results in {out}:")
     for p in sorted(out.glob("*.png")) + [out / "comparison.md"] + sorted(out.glob("*/metrics.json")):
         print(f"  {p}")
-    return 130 if interrupted else 0
+    return stopped[0].exit_code if stopped else 0

@@ -3,37 +3,74 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Callable
 
 from bvm.experiment import MODALITY_CHOICES, ExperimentConfig, run_experiment
+from bvm.sim.scenario import shipped_scenario_names
 
 NAME = "run"
 HELP = "run a scenario on the simulated IMPEP head (closed loop, simulated time) and save the results"
+
+#: Longest simulated run the CLI starts, seconds (an hour of simulated time is about an hour of wall time).
+MAX_DURATION_S = 3600.0
+#: Most loop steps the CLI starts (duration x rate): an hour at 10 Hz.
+MAX_STEPS = 36_000
+#: Largest rendered image side, pixels.
+MAX_IMAGE_SIDE_PX = 4096
+
+
+def _positive(upper: float, unit: str) -> Callable[[str], float]:
+    """An argparse type: a finite number in (0, upper], with a message that says so."""
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be a number of {unit}, got {text!r}") from None
+        if not (math.isfinite(value) and 0 < value <= upper):
+            raise argparse.ArgumentTypeError(f"must be in (0, {upper:g}] {unit}, got {text}")
+        return value
+    return parse
+
+
+def _image_side(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number of pixels, got {text!r}") from None
+    if not 16 <= value <= MAX_IMAGE_SIDE_PX:
+        raise argparse.ArgumentTypeError(f"must be in [16, {MAX_IMAGE_SIDE_PX}] pixels, got {value}")
+    return value
 
 
 def add_experiment_arguments(p: argparse.ArgumentParser, *, duration_default: float) -> None:
     """Options shared by ``bvm run`` and ``bvm demo``."""
     d = ExperimentConfig()
-    p.add_argument("--duration", type=float, default=duration_default, help="simulated seconds (> 0)")
+    p.add_argument("--duration", type=_positive(MAX_DURATION_S, "simulated seconds"), default=duration_default,
+                   help=f"simulated seconds, in (0, {MAX_DURATION_S:g}] (default {duration_default:g})")
     p.add_argument("--seed", type=int, default=d.seed, help="seed of all sensor noise")
-    p.add_argument("--rate-hz", type=float, default=d.rate_hz, help="map update rate, Hz")
-    p.add_argument("--width", type=int, default=d.image_width_px, help="rendered image width, px")
-    p.add_argument("--height", type=int, default=d.image_height_px, help="rendered image height, px")
+    p.add_argument("--rate-hz", type=_positive(1000.0, "Hz"), default=d.rate_hz, help="map update rate, Hz")
+    p.add_argument("--width", type=_image_side, default=d.image_width_px, help="rendered image width, px")
+    p.add_argument("--height", type=_image_side, default=d.image_height_px, help="rendered image height, px")
     p.add_argument("--no-egomotion", action="store_true", help="do not run the vestibular filter / map rotation")
-    p.add_argument("--viewer-hz", type=float, default=None,
+    p.add_argument("--viewer-hz", type=_positive(1000.0, "Hz"), default=None,
                    help="also write run.rrd for the rerun viewer at this many frames per second (needs bvm[viewer])")
     p.add_argument("--out", required=True, help="results folder")
     p.add_argument("--overwrite", action="store_true", help="replace the results in an existing folder")
 
 
 def progress_bar(desc: str, total: int) -> Callable[[int, int], None]:
-    """A tqdm progress bar advanced once per loop step (on stderr)."""
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, desc=desc, unit="step", file=sys.stderr, dynamic_ncols=True)
+    """A tqdm progress bar (on stderr), drawn at the first call: runs call it with 0 once
+    their input is checked and built, so an error is never printed after an empty bar."""
+    bar = None
 
     def update(done: int, _total: int) -> None:
+        nonlocal bar
+        if bar is None:
+            from tqdm import tqdm
+
+            bar = tqdm(total=total, desc=desc, unit="step", file=sys.stderr, dynamic_ncols=True)
         bar.update(done - bar.n)
         if done >= total:
             bar.close()
@@ -42,15 +79,20 @@ def progress_bar(desc: str, total: int) -> Callable[[int, int], None]:
 
 
 def config_from_args(args: argparse.Namespace, *, scenario: str, modality: str) -> ExperimentConfig:
-    return ExperimentConfig(
+    cfg = ExperimentConfig(
         scenario=scenario, modality=modality, duration_s=args.duration, seed=args.seed, rate_hz=args.rate_hz,
         image_width_px=args.width, image_height_px=args.height, egomotion=not args.no_egomotion,
         viewer_rate_hz=args.viewer_hz,
     )
+    if cfg.n_steps > MAX_STEPS:
+        raise ValueError(f"--duration {args.duration:g} s at --rate-hz {args.rate_hz:g} is {cfg.n_steps:,} steps; "
+                         f"the CLI runs at most {MAX_STEPS:,} (an hour at 10 Hz)")
+    return cfg
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("scenario", help="a shipped scenario name (single_speaker, two_speakers) or a .toml path")
+    names = ", ".join(shipped_scenario_names())
+    p.add_argument("scenario", help=f"a shipped scenario name ({names}) or a .toml path")
     p.add_argument("--modality", choices=MODALITY_CHOICES, default="fused", help="which senses feed the map")
     add_experiment_arguments(p, duration_default=30.0)
 
@@ -60,9 +102,11 @@ def run(args: argparse.Namespace) -> int:
     res = run_experiment(cfg, args.out, overwrite=args.overwrite, progress=progress_bar(args.modality, cfg.n_steps))
     m = res.metrics
     if res.interrupted:
-        print(f"interrupted after {m['steps']} steps; what was computed is saved in {res.out_dir}", file=sys.stderr)
+        print(f"interrupted ({res.interrupted_by}) after {m['steps']} steps; what was computed is saved in "
+              f"{res.out_dir}", file=sys.stderr)
     print(f"results: {res.out_dir.resolve()}")
     print(f"  first fixation of the speaker: {m['time_to_first_fixation_s']}")
+    rate = m["timing"]["rate_including_rendering_hz"]
     print(f"  final exploration span: {m['exploration_span_final']:.3f}; "
-          f"loop rate (incl. rendering): {m['timing']['rate_including_rendering_hz']:.1f} Hz")
-    return 130 if res.interrupted else 0
+          f"loop rate (incl. rendering, excl. compilation): {rate if rate is None else round(rate, 1)} Hz")
+    return res.exit_code

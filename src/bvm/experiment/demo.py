@@ -16,12 +16,17 @@ from typing import Any
 
 from bvm.experiment.config import MODALITY_CHOICES, ExperimentConfig
 from bvm.experiment.figures import write_comparison_figures
-from bvm.experiment.runner import ExperimentResult, prepare_output_dir, run_experiment
+from bvm.experiment.interrupts import SignalGuard
+from bvm.experiment.runner import ExperimentResult, prepare_output_dir, resolve_scenario, run_experiment
+from bvm.persistence import write_text_atomic
 
 __all__ = ["run_demo", "comparison_table"]
 
 #: Snapshot times of the Fig. 11 rows, seconds (the paper shows the fused map at 1.5 s).
 DEMO_SNAPSHOTS_S = (1.5, 5.0, 12.0, 30.0)
+#: What a demo writes at its top level (besides one folder per modality); --overwrite removes these.
+DEMO_RESULTS = ("fig11_single_speaker.png", "fig12_information_gain_span.png", "comparison.md", "summary.json",
+                *MODALITY_CHOICES)
 
 
 def _fmt(v: Any, spec: str) -> str:
@@ -61,17 +66,27 @@ def run_demo(
     ``progress_factory(run_name, n_steps)`` may return a per-step callback (a progress bar).
     """
     base = ExperimentConfig(snapshot_times_s=DEMO_SNAPSHOTS_S) if base is None else base
-    out = prepare_output_dir(out_dir, overwrite=overwrite)
+    resolve_scenario(base.scenario)  # a bad scenario fails before any folder exists
+    guard = SignalGuard()
     results: dict[str, ExperimentResult] = {}
-    for modality in MODALITY_CHOICES:
-        cfg = replace(base, modality=modality)
-        cb = progress_factory(modality, cfg.n_steps) if progress_factory is not None else None
-        results[modality] = run_experiment(cfg, out / modality, overwrite=True, progress=cb)
-        if results[modality].interrupted:
-            break
-    times = [t for t in base.snapshot_times_s if t <= base.duration_s + 1e-9]
-    write_comparison_figures(results, out, times_s=times)
-    table = comparison_table(results)
-    (out / "comparison.md").write_text(table + "\n")
-    (out / "summary.json").write_text(json.dumps({k: r.metrics for k, r in results.items()}, indent=2))
+    with guard:
+        output = prepare_output_dir(out_dir, overwrite=overwrite, results=DEMO_RESULTS)
+        out = output.path
+        for modality in MODALITY_CHOICES:
+            cfg = replace(base, modality=modality)
+            cb = progress_factory(modality, cfg.n_steps) if progress_factory is not None else None
+            try:
+                results[modality] = run_experiment(cfg, out / modality, overwrite=True, progress=cb, guard=guard)
+            except BaseException:
+                if not results:
+                    output.discard()
+                raise
+            if results[modality].interrupted:
+                break
+        with guard.deferred():
+            times = [t for t in base.snapshot_times_s if t <= base.duration_s + 1e-9]
+            write_comparison_figures(results, out, times_s=times)
+            table = comparison_table(results)
+            write_text_atomic(out / "comparison.md", table + "\n")
+            write_text_atomic(out / "summary.json", json.dumps({k: r.metrics for k, r in results.items()}, indent=2))
     return results

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from bvm.persistence import atomic_file
 from bvm.viz import (
     diagnostics_to_columns,
     plot_exploration_metrics,
@@ -18,9 +19,17 @@ from bvm.viz import (
 )
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from bvm.experiment.runner import ExperimentResult
 
 __all__ = ["write_run_figures", "write_comparison_figures", "diagnostic_columns"]
+
+
+def _save(fig: "Figure", path: Path) -> None:
+    """Write ``fig`` as PNG atomically (at the figure's own dpi)."""
+    with atomic_file(path) as fh:
+        fig.savefig(fh, format="png")
 
 
 def diagnostic_columns(result: "ExperimentResult") -> dict[str, NDArray[np.float64]]:
@@ -35,15 +44,15 @@ def write_run_figures(result: "ExperimentResult") -> list[Path]:
     paths: list[Path] = []
     if result.snapshots:
         p = out / f"fig11_{m}.png"
-        plot_map_sequence(spec, list(result.snapshots), out=str(p))
+        _save(plot_map_sequence(spec, list(result.snapshots)), p)
         paths.append(p)
         last = result.snapshots[-1]
         p = out / f"panorama_{m}.png"
-        plot_panorama(spec, last.occupancy, out=str(p))
+        _save(plot_panorama(spec, last.occupancy), p)
         paths.append(p)
     if result.diagnostics:
         p = out / f"fig12_{m}.png"
-        plot_exploration_metrics({m: diagnostic_columns(result)}, out=str(p))
+        _save(plot_exploration_metrics({m: diagnostic_columns(result)}), p)
         paths.append(p)
     return paths
 
@@ -63,9 +72,9 @@ def write_comparison_figures(results: Mapping[str, "ExperimentResult"], out_dir:
     paths: list[Path] = []
     if rows and len({len(v) for v in rows.values()}) == 1:
         p = out_dir / "fig11_single_speaker.png"
-        plot_map_grid(spec, rows, out=str(p))
+        _save(plot_map_grid(spec, rows), p)
         paths.append(p)
     p = out_dir / "fig12_information_gain_span.png"
-    plot_exploration_metrics({name: diagnostic_columns(res) for name, res in results.items()}, out=str(p))
+    _save(plot_exploration_metrics({name: diagnostic_columns(res) for name, res in results.items()}), p)
     paths.append(p)
     return paths

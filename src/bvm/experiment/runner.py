@@ -14,8 +14,15 @@ time, scores the run against ground truth and writes::
       fig11_<modality>.png, fig12_<modality>.png, panorama_<modality>.png
       run.rrd            with ``viewer_rate_hz``: the run for the rerun viewer (``rerun run.rrd``)
 
-On Ctrl-C the loop stops after its current step; everything computed so far is written and
-``metrics.json`` says ``"interrupted": true``.
+On Ctrl-C (SIGINT) or SIGTERM (``kill``, ``timeout``, systemd, containers) the loop stops after
+its current step; everything computed so far is written and ``metrics.json`` says
+``"interrupted": true`` and which signal (``"interrupted_by"``); a second signal while the
+results are written is noted, not obeyed (:mod:`bvm.experiment.interrupts`). Every file is
+written atomically (:mod:`bvm.persistence`). The output folder is checked before any work
+starts; a run that fails before its results exist removes the folder it created; with
+``overwrite`` the previous run's result files (:data:`RUN_RESULTS`) are removed first.
+Numba kernels are compiled (or loaded from the cache) before the clock starts, so the
+reported rates exclude compilation (:func:`bvm.warmup.compile_kernels`).
 """
 
 from __future__ import annotations
@@ -23,9 +30,13 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import shutil
+import signal
+import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,11 +53,14 @@ from bvm.experiment.adapters import (
     SimVisionSource,
 )
 from bvm.experiment.config import ExperimentConfig
+from bvm.experiment.interrupts import SignalGuard
 from bvm.experiment.metrics import OCCUPIED_THRESHOLD, first_fixation_time, in_field_of_view, occupancy_scores
 from bvm.experiment.models import binaural_model, front_end_config, matcher_config, vision_config
 from bvm.exploration import ExplorationConfig
 from bvm.loop import LoopConfig, PerceptionLoop, StepDiagnostics, VestibularEgomotion
+from bvm.grid import GridSpec
 from bvm.map import BVM
+from bvm.persistence import atomic_file, atomic_path, clean_stale_temps, write_text_atomic
 from bvm.sim.scenario import Scenario, default_scenario_path, load_scenario
 from bvm.sim.simulator import Simulator
 from bvm.vestibular import VestibularFilter
@@ -54,7 +68,15 @@ from bvm.vision import StereoMatcher, VisionSensorModel
 from bvm.viewer import ViewerFrame, export_rerun
 from bvm.viz import MapSnapshot
 
-__all__ = ["ExperimentResult", "run_experiment", "resolve_scenario", "prepare_output_dir"]
+__all__ = ["ExperimentResult", "OutputDir", "run_experiment", "resolve_scenario", "prepare_output_dir",
+           "warm_up", "RUN_RESULTS"]
+
+#: The files a run writes (glob patterns); ``overwrite`` removes these, nothing else.
+RUN_RESULTS = ("config.json", "diagnostics.csv", "metrics.json", "map.h5", "snapshots.npz", "run.rrd",
+               "fig11_*.png", "fig12_*.png", "panorama_*.png")
+#: The warm-up run: a coarse grid and small images compile the same kernels in seconds.
+_WARM_UP_GRID = GridSpec(n_rho=4, rho_min=1.0, rho_max=2.5, d_theta_deg=6.0, d_phi_deg=10.0)
+_WARM_UP_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -67,6 +89,13 @@ class ExperimentResult:
     diagnostics: tuple[StepDiagnostics, ...]
     snapshots: tuple[MapSnapshot, ...]
     interrupted: bool
+    #: ``"SIGINT"`` or ``"SIGTERM"`` when interrupted, else None.
+    interrupted_by: str | None = None
+
+    @property
+    def exit_code(self) -> int:
+        """The CLI's exit status: 0, or ``128 + signal`` (130 SIGINT, 143 SIGTERM) when interrupted."""
+        return 0 if self.interrupted_by is None else 128 + int(signal.Signals[self.interrupted_by])
 
 
 def resolve_scenario(name_or_path: str) -> Scenario:
@@ -77,15 +106,70 @@ def resolve_scenario(name_or_path: str) -> Scenario:
     return load_scenario(default_scenario_path(name_or_path))
 
 
-def prepare_output_dir(out_dir: str | Path, *, overwrite: bool) -> Path:
-    """Create ``out_dir``; refuse an existing non-empty folder unless ``overwrite``."""
+@dataclass(frozen=True)
+class OutputDir:
+    """A results folder checked by :func:`prepare_output_dir`.
+
+    ``created`` is the outermost folder this call created (None if ``path`` existed):
+    :meth:`discard` removes it again when a run fails before writing results.
+    """
+
+    path: Path
+    created: Path | None
+
+    def discard(self) -> None:
+        if self.created is not None:
+            shutil.rmtree(self.created, ignore_errors=True)
+
+
+def _first_missing(path: Path) -> Path | None:
+    """The outermost folder of ``path`` that does not exist (None if ``path`` exists)."""
+    missing = None
+    for p in (path, *path.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise NotADirectoryError(f"cannot create results folder {path}: {p} is a file, not a folder")
+            return missing
+        missing = p
+    return missing
+
+
+def prepare_output_dir(out_dir: str | Path, *, overwrite: bool, results: tuple[str, ...] = RUN_RESULTS) -> OutputDir:
+    """Create and check ``out_dir`` before any work starts.
+
+    Refuses a path that is a file, a path under a file, a folder that cannot be written and
+    an existing non-empty folder unless ``overwrite``; with ``overwrite`` the files matching
+    ``results`` (glob patterns; folders among them are removed whole) and temporaries left by
+    dead processes are removed first. Raises FileExistsError, NotADirectoryError or
+    PermissionError with a message that names the path.
+    """
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise FileExistsError(f"output path {out} exists and is not a folder")
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise FileExistsError(f"output folder {out} exists and is not empty; pass --overwrite to replace its results")
-    out.mkdir(parents=True, exist_ok=True)
-    return out
+    created = _first_missing(out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise PermissionError(f"cannot create results folder {out}: {exc.strerror or exc}") from None
+    result = OutputDir(out, created)
+    try:  # a read-only file system or folder is found now, not after the run
+        fd, probe = tempfile.mkstemp(prefix=".bvm-write-test.", dir=out)
+        os.close(fd)
+        os.remove(probe)
+    except OSError as exc:
+        result.discard()
+        raise PermissionError(f"results folder {out} is not writable: {exc.strerror or exc}") from None
+    if overwrite:
+        clean_stale_temps(out)
+        for pattern in results:
+            for p in out.glob(pattern):
+                if p.is_dir():
+                    shutil.rmtree(p)
+                else:
+                    p.unlink()
+    return result
 
 
 def _speaker_sources(scenario: Scenario) -> list[str]:
@@ -144,6 +228,33 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
     return sim, loop, vision_src, audio_src, configs
 
 
+_warmed_up = False
+
+
+def warm_up(config: ExperimentConfig, scenario: Scenario) -> None:
+    """Compile every kernel a run uses (or load it from Numba's cache), once per process.
+
+    Runs :data:`_WARM_UP_STEPS` steps of a fused, egomotion-compensated run of ``scenario``
+    on a coarse grid, in memory (nothing is written). Kernels specialise on argument types,
+    not sizes, so the real run then starts with compiled code and its timings exclude
+    compilation. On a cold cache this takes about a minute and says so (:mod:`bvm.warmup`).
+    """
+    global _warmed_up
+    if _warmed_up:
+        return
+    from bvm.warmup import compile_notice
+
+    tiny = replace(config, modality="fused", egomotion=True, grid=_WARM_UP_GRID, image_width_px=96,
+                   image_height_px=72, duration_s=_WARM_UP_STEPS / config.rate_hz, vision_rate_hz=config.rate_hz,
+                   viewer_rate_hz=None, snapshot_times_s=())
+    with compile_notice():
+        _, loop, _, _, _ = _build(tiny, scenario, FrontEndTimes())
+        result = loop.run(tiny.n_steps)
+    if result.interrupted:  # Ctrl-C during the warm-up stops the run like anywhere else
+        raise KeyboardInterrupt
+    _warmed_up = True
+
+
 def run_experiment(
     config: ExperimentConfig,
     out_dir: str | Path,
@@ -151,14 +262,33 @@ def run_experiment(
     overwrite: bool = False,
     progress: Callable[[int, int], None] | None = None,
     figures: bool = True,
+    guard: SignalGuard | None = None,
 ) -> ExperimentResult:
-    """Run ``config`` and write the results folder (module docstring). ``progress(done, total)`` per step."""
-    out = prepare_output_dir(out_dir, overwrite=overwrite)
-    scenario = resolve_scenario(config.scenario)
-    times = FrontEndTimes()
-    sim, loop, vision_src, audio_src, configs = _build(config, scenario, times)
-    (out / "config.json").write_text(json.dumps(configs, indent=2, default=str))
+    """Run ``config`` and write the results folder (module docstring).
 
+    ``progress(done, total)`` is called with ``done = 0`` once everything is checked and built
+    (just before the first step), then after each step. ``guard``: a shared
+    :class:`~bvm.experiment.interrupts.SignalGuard` (the demo's); by default the run has its own.
+    """
+    scenario = resolve_scenario(config.scenario)  # a bad scenario fails before any folder exists
+    guard = SignalGuard() if guard is None else guard
+    with guard:
+        output = prepare_output_dir(out_dir, overwrite=overwrite)
+        out = output.path
+        try:
+            times = FrontEndTimes()
+            sim, loop, vision_src, audio_src, configs = _build(config, scenario, times)
+            write_text_atomic(out / "config.json", json.dumps(configs, indent=2, default=str))
+            warm_up(config, scenario)
+        except BaseException:
+            output.discard()
+            raise
+        return _run_and_save(config, scenario, out, sim, loop, vision_src, audio_src, times, progress, figures, guard)
+
+
+def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: Simulator, loop: PerceptionLoop,
+                  vision_src: SimVisionSource | None, audio_src: SimAudioSource | None, times: FrontEndTimes,
+                  progress: Callable[[int, int], None] | None, figures: bool, guard: SignalGuard) -> ExperimentResult:
     speakers = _speaker_sources(scenario)
     cam = sim.config.camera
     fov = {"hfov_deg": cam.hfov_deg, "vfov_deg": cam.vfov_deg}
@@ -190,29 +320,51 @@ def run_experiment(
             progress(d.step + 1, total)
 
     wall0 = time.perf_counter()
-    result = loop.run(total, progress=on_step)
+    try:
+        if progress is not None:
+            progress(0, total)
+        result = loop.run(total, progress=on_step)
+        interrupted = result.interrupted
+    except KeyboardInterrupt:  # in the progress display, before the first step
+        result, interrupted = None, True
     wall = time.perf_counter() - wall0
-    diags = result.diagnostics
+    if interrupted and guard.signum is None:
+        guard.signum = int(signal.SIGINT)  # a KeyboardInterrupt raised in Python code: Ctrl-C
+    with guard.deferred():
+        diags = tuple(loop.diagnostics) if result is None else result.diagnostics
+        return _save(config, scenario, out, sim, loop, audio_src, times, diags, snapshots, in_view,
+                     viewer_frames, wall, guard.signal_name if interrupted else None, figures)
+
+
+def _save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: Simulator, loop: PerceptionLoop,
+          audio_src: SimAudioSource | None, times: FrontEndTimes, diags: tuple[StepDiagnostics, ...],
+          snapshots: list[MapSnapshot], in_view: dict[str, list[bool]], viewer_frames: list[ViewerFrame],
+          wall: float, interrupted_by: str | None, figures: bool) -> ExperimentResult:
+    """Write the results folder (module docstring); every file atomically."""
     if diags and (not snapshots or snapshots[-1].t_s < diags[-1].t):
         snapshots.append(MapSnapshot(t_s=diags[-1].t, occupancy=loop.map.occupancy.copy(), R_EH=sim.R_EH.copy(),
                                   gaze=diags[-1].gaze))
-
     loop.map.save(out / "map.h5")
     _write_diagnostics(out / "diagnostics.csv", diags)
-    np.savez_compressed(
-        out / "snapshots.npz",
-        t_s=np.array([s.t_s for s in snapshots]),
-        occupancy=np.stack([s.occupancy for s in snapshots]) if snapshots else np.zeros((0, *config.grid.shape)),
-        R_EH=np.stack([s.R_EH for s in snapshots]) if snapshots else np.zeros((0, 3, 3)),
-    )
+    with atomic_file(out / "snapshots.npz") as fh:
+        np.savez_compressed(
+            fh,
+            t_s=np.array([s.t_s for s in snapshots]),
+            occupancy=np.stack([s.occupancy for s in snapshots]) if snapshots else np.zeros((0, *config.grid.shape)),
+            R_EH=np.stack([s.R_EH for s in snapshots]) if snapshots else np.zeros((0, 3, 3)),
+        )
     truth_occ = sim.ground_truth_occupancy(config.grid)
-    metrics = _summarise(config, diags, in_view, loop, truth_occ, times, wall, result.interrupted)
+    metrics = _summarise(config, diags, in_view, loop, truth_occ, times, wall, interrupted_by is not None)
+    metrics["interrupted_by"] = interrupted_by
     metrics["audio_blocks_suppressed_during_gaze_shifts"] = audio_src.n_suppressed if audio_src else 0
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
     res = ExperimentResult(config=config, out_dir=out, metrics=metrics, diagnostics=diags,
-                           snapshots=tuple(snapshots), interrupted=result.interrupted)
+                           snapshots=tuple(snapshots), interrupted=interrupted_by is not None,
+                           interrupted_by=interrupted_by)
     if viewer_frames:
-        export_rerun(out / "run.rrd", viewer_frames, spec=config.grid, recording_name=f"{scenario.name} {config.modality}")
+        with atomic_path(out / "run.rrd") as tmp:
+            export_rerun(tmp, viewer_frames, spec=config.grid,
+                         recording_name=f"{scenario.name} {config.modality}")
     if figures:
         from bvm.experiment.figures import write_run_figures
 
@@ -265,7 +417,7 @@ def _write_diagnostics(path: Path, diags: tuple[StepDiagnostics, ...]) -> None:
               "heading_tilt_deg", "gaze_pan_deg", "gaze_tilt_deg", "gaze_source", "rotation_theta_deg",
               "rotation_phi_deg", "n_vision", "n_audition", "n_inertial", "step_ms", "overhead_ms",
               "vision_ms", "audition_ms", "filter_ms"]
-    with path.open("w", newline="") as fh:
+    with atomic_file(path, "w") as fh:
         w = csv.writer(fh)
         w.writerow(fields)
         for d in diags:

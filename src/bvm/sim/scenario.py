@@ -105,11 +105,26 @@ class Scenario:
         return float(np.degrees(th)), float(np.degrees(ph)), float(np.linalg.norm(p))
 
 
+#: The shipped scenarios: ``scenarios/`` at the repository root, beside ``src/``.
+SCENARIOS_DIR = Path(__file__).resolve().parents[3] / "scenarios"
+
+
+def shipped_scenario_names() -> list[str]:
+    """Names of the scenarios in :data:`SCENARIOS_DIR`, sorted."""
+    return sorted(p.stem for p in SCENARIOS_DIR.glob("*.toml"))
+
+
 def default_scenario_path(name: str) -> Path:
-    """Path of a shipped scenario (``scenarios/<name>.toml`` at the repository root)."""
-    path = data_dir().parent / "scenarios" / f"{name}.toml"
+    """Path of a shipped scenario (``scenarios/<name>.toml`` at the repository root).
+
+    Independent of ``$BVM_DATA_DIR`` (which moves the data, not the scenarios).
+    """
+    path = SCENARIOS_DIR / f"{name}.toml"
     if not path.is_file():
-        raise FileNotFoundError(f"no shipped scenario {name!r} at {path}")
+        raise FileNotFoundError(
+            f"no shipped scenario {name!r} (shipped: {', '.join(shipped_scenario_names()) or 'none'}; "
+            f"looked in {SCENARIOS_DIR}); give a .toml path for another scenario"
+        )
     return path
 
 
