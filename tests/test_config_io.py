@@ -9,7 +9,7 @@ import pytest
 from bvm.exploration import ExplorationConfig
 from bvm.experiment import ExperimentConfig
 from bvm.filter import FilterConfig
-from bvm.grid import MAX_CELLS, GridSpec
+from bvm.grid import GridSpec
 from bvm.loop import LoopConfig
 from bvm.viz import VizConfig
 
@@ -77,6 +77,6 @@ def test_grid_too_big_to_allocate_is_refused_with_its_sizes():
     with pytest.raises(ValueError, match=r"10 x 360 x 1,800,000,000 = 6,480,000,000,000 cells is too big: "
                                          r"a BVM on it needs 1,013,875\.0 GiB; the limit is 32,400,000 cells"):
         GridSpec(d_phi_deg=1e-7)
-    assert GridSpec(n_rho=1000).n_cells == MAX_CELLS  # exactly the limit: accepted (no allocation)
+    assert GridSpec(n_rho=1000).n_cells == 32_400_000  # exactly the limit: accepted (no allocation)
     with pytest.raises(ValueError, match="1001 x 360 x 90"):
         GridSpec(n_rho=1001)

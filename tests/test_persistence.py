@@ -16,7 +16,7 @@ import pytest
 
 from bvm.grid import GridSpec
 from bvm.map import BVM
-from bvm.persistence import atomic_file, clean_stale_temps, write_text_atomic
+import bvm.persistence as persistence
 
 SPEC = GridSpec(n_rho=2, rho_min=1.0, rho_max=2.0, theta_range_deg=(-180.0, 180.0), d_theta_deg=90.0,
                 phi_range_deg=(-10.0, 10.0), d_phi_deg=10.0)
@@ -39,7 +39,7 @@ def test_a_new_map_gets_the_mode_the_umask_gives(tmp_path, umask, mask, expected
     # Before: map.h5 was 0600 whatever the umask, while the other results were 0644.
     umask(mask)
     BVM(SPEC).save(tmp_path / "map.h5")
-    write_text_atomic(tmp_path / "metrics.json", "{}")
+    persistence.write_text_atomic(tmp_path / "metrics.json", "{}")
     assert _mode(tmp_path / "map.h5") == expected == _mode(tmp_path / "metrics.json")
 
 
@@ -54,9 +54,9 @@ def test_a_replaced_file_keeps_its_mode(tmp_path, umask):
 
 def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
     target = tmp_path / "a.txt"
-    write_text_atomic(target, "old")
+    persistence.write_text_atomic(target, "old")
     with pytest.raises(KeyboardInterrupt):
-        with atomic_file(target, "w") as fh:
+        with persistence.atomic_file(target, "w") as fh:
             fh.write("half of the new")
             raise KeyboardInterrupt  # Ctrl-C in the middle of a write
     assert target.read_text() == "old" and [p.name for p in tmp_path.iterdir()] == ["a.txt"]
@@ -78,7 +78,7 @@ def test_temporaries_of_a_killed_save_are_removed_by_the_next_save(tmp_path):
     other.write_text("not ours")
     BVM(SPEC).save(tmp_path / "map.h5")
     assert not stale.exists() and alive.exists() and other.exists()
-    assert clean_stale_temps(tmp_path) == []
+    assert persistence.clean_stale_temps(tmp_path) == []
 
 
 def test_a_save_killed_by_sigkill_leaves_no_partial_map(tmp_path):
