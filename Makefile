@@ -10,6 +10,8 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[dev]'
+	@echo "compiling the Numba kernels (about a minute, once; cached in src/bvm/**/__pycache__)"
+	MPLBACKEND=Agg $(PY) -m bvm.warmup
 	touch $(STAMP)
 
 setup: $(STAMP)
