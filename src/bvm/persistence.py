@@ -194,7 +194,8 @@ def load_state(path: str | os.PathLike) -> tuple[NDArray[np.float32], GridSpec, 
                 f"{path} is an HDF5 file but not a BVM map (no '{FORMAT_NAME}' format attribute and state)"
             )
         if not isinstance(version, (int, np.integer)) or version != FORMAT_VERSION:
-            raise ValueError(f"{path} has BVM map format version {version!r}; this bvm reads version {FORMAT_VERSION}")
+            shown = int(version) if isinstance(version, (int, np.integer)) else repr(version)
+            raise ValueError(f"{path} has BVM map format version {shown}; this bvm reads version {FORMAT_VERSION}")
         try:
             spec = GridSpec.from_dict(json.loads(f.attrs["grid_spec"]))
             config = FilterConfig.from_dict(json.loads(f.attrs["filter_config"]))

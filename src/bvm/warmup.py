@@ -22,8 +22,9 @@ __all__ = ["compile_kernels", "compile_notice", "NOTICE", "NOTICE_AFTER_S"]
 
 #: What a cold start prints (once, on stderr).
 NOTICE = "bvm: compiling kernels, about a minute, once (Numba caches them for later runs)"
-#: Seconds of silence before the notice: loading cached kernels takes less.
-NOTICE_AFTER_S = 3.0
+#: Seconds of silence before the notice: loading the cached kernels takes a few seconds on a busy
+#: 2-core machine, compiling them a minute or more.
+NOTICE_AFTER_S = 10.0
 
 
 _shown = threading.Event()
@@ -81,6 +82,8 @@ def _loop_kernels() -> None:
 
 def compile_kernels() -> float:
     """Compile (or load from the cache) the kernels bvm uses; returns the seconds it took."""
+    import bvm.experiment.runner  # noqa: F401 - imports first: they are not compilation
+
     t0 = time.perf_counter()
     with compile_notice():
         _filter_kernels()
