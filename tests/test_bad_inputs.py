@@ -18,12 +18,17 @@ import numpy as np
 import pytest
 
 from bvm import filter as bof
+from bvm.audition import AuditionConfig, BinauralFrontEnd, BinauralSensorModel
 from bvm.cli import main
+from bvm.datasets import data_path
 from bvm.experiment import ExperimentConfig
 from bvm.filter import FilterConfig
 from bvm.grid import GridSpec
+from bvm.hrtf import load_sofa
 from bvm.map import BVM
 from bvm.persistence import save_state
+from bvm.vestibular import VestibularConfig
+from bvm.vision import MatcherConfig, StereoCamera, VisionConfig
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "bad-inputs.md"
 SPEC = GridSpec(n_rho=2, rho_min=1.0, rho_max=2.0, theta_range_deg=(-180.0, 180.0), d_theta_deg=90.0,
@@ -63,6 +68,28 @@ def _cli(*argv):
     return lambda tmp: main([a.replace("{tmp}", str(tmp)) for a in argv])
 
 
+def _npz(tmp, cut=None, drop=None):
+    """The shipped binaural model, cut to ``cut`` bytes, or re-saved without the array ``drop``."""
+    src = data_path("calibration", "binaural_qu_kemar_3m.npz")
+    out = tmp / "model.npz"
+    if drop is None:
+        out.write_bytes(src.read_bytes()[:cut])
+    else:
+        with np.load(src) as d:
+            np.savez(out, **{k: d[k] for k in d.files if k != drop})
+    return out
+
+
+def _sofa(tmp, text=False):
+    out = tmp / "h.sofa"
+    if text:
+        out.write_text("not hdf5")
+    else:
+        with h5py.File(out, "w") as f:
+            f.attrs["SOFAConventions"] = "SimpleFreeFieldHRIR"
+    return out
+
+
 def _nan_state():
     s = bof.uniform_state(SPEC)
     s[0, 0, 0, 0, 0] = np.nan
@@ -96,6 +123,17 @@ CASES = {
     "config-string-bool": lambda tmp: ExperimentConfig.from_dict({"egomotion": "false"}),
     "config-string-int": lambda tmp: GridSpec.from_dict({"n_rho": "10"}),
     "config-filter-range": lambda tmp: FilterConfig.from_dict({"eps": 0.7}),
+    "model-empty": lambda tmp: BinauralSensorModel.load(_npz(tmp, cut=0)),
+    "model-truncated": lambda tmp: BinauralSensorModel.load(_npz(tmp, cut=4000)),
+    "model-missing-array": lambda tmp: BinauralSensorModel.load(_npz(tmp, drop="itd_mean_s")),
+    "sofa-not-hdf5": lambda tmp: load_sofa(_sofa(tmp, text=True)),
+    "sofa-missing-field": lambda tmp: load_sofa(_sofa(tmp)),
+    "front-end-fs": lambda tmp: BinauralFrontEnd(AuditionConfig()).process(np.zeros((2, 4410)), 1.0),
+    "config-audition-bool": lambda tmp: AuditionConfig.from_dict({"floor_at_broad": "false"}),
+    "config-matcher-key": lambda tmp: MatcherConfig.from_dict({"colour": 1}),
+    "config-vision-nested": lambda tmp: VisionConfig.from_dict({"matcher": {"colour": 1}}),
+    "config-vestibular-type": lambda tmp: VestibularConfig.from_dict({"omega_prior_std_rad_s": "6.3"}),
+    "camera-missing-key": lambda tmp: StereoCamera.from_dict({"focal_px": 500.0}),
     "cli-scenario": _cli("run", "no_such_scenario", "--out", "{tmp}/r"),
     "cli-bad-toml": lambda tmp: (tmp / "s.toml").write_text("name = [") and _cli("run", "{tmp}/s.toml", "--out",
                                                                                  "{tmp}/r")(tmp),

@@ -73,10 +73,16 @@ def is_clipped(x: NDArray[np.float64], max_fraction: float) -> bool:
     return n_peak >= _MIN_CLIPPED and n_peak > max_fraction * a.size
 
 
+#: Input sampling rates accepted, Hz: from telephone audio to the fastest sound cards (1 Hz would
+#: be resampled 44,100-fold: gigabytes for a second of signal).
+INPUT_FS_RANGE_HZ = (4_000.0, 768_000.0)
+
+
 def resample_to(x: NDArray[np.float64], fs_in_hz: float, fs_out_hz: float) -> NDArray[np.float64]:
     """Resample along the last axis with ``scipy.signal.resample_poly`` (rational ratio)."""
-    if not (np.isfinite(fs_in_hz) and fs_in_hz > 0):
-        raise ValueError(f"fs_hz must be a positive sampling rate in Hz, got {fs_in_hz}")
+    lo, hi = INPUT_FS_RANGE_HZ
+    if not (np.isfinite(fs_in_hz) and lo <= fs_in_hz <= hi):
+        raise ValueError(f"fs_hz must be a sampling rate in [{lo:g}, {hi:g}] Hz, got {fs_in_hz}")
     if fs_in_hz == fs_out_hz:
         return x
     ratio = Fraction(float(fs_out_hz) / float(fs_in_hz)).limit_denominator(_MAX_RESAMPLE_DEN)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
+
+from bvm._config_io import checked_kwargs
 
 __all__ = ["AuditionConfig"]
 
@@ -89,13 +91,5 @@ class AuditionConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "AuditionConfig":
-        names = {f.name for f in fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f"unknown AuditionConfig keys: {sorted(unknown)}")
-        types = {f.name: f.type for f in fields(cls)}
-        out: dict[str, object] = {}
-        for k, v in d.items():
-            t = types[k]
-            out[k] = bool(v) if t == "bool" else int(v) if t == "int" else float(v)  # type: ignore[arg-type]
-        return cls(**out)  # type: ignore[arg-type]
+        """Inverse of :meth:`to_dict`; unknown keys and wrong types (``"false"`` for a boolean) are named."""
+        return cls(**checked_kwargs(cls, d))

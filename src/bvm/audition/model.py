@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from collections.abc import Sequence
@@ -265,14 +266,22 @@ class BinauralSensorModel:
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"binaural model file not found: {path} (make one with bvm calibrate-audio)")
-        with np.load(path, allow_pickle=False) as d:
-            if "meta" not in d.files:
-                raise ValueError(f"{path} is not a bvm binaural model file")
-            meta = json.loads(str(d["meta"]))
-            if meta.get("format") != _FORMAT:
-                raise ValueError(f"{path}: unknown format {meta.get('format')!r}, expected {_FORMAT!r}")
-            arrays = {k: np.asarray(d[k]) for k in cls._ARRAYS}
-        return cls(config=AuditionConfig.from_dict(meta["config"]), provenance=meta["provenance"], **arrays)
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                if "meta" not in d.files:
+                    raise ValueError(f"{path} is not a bvm binaural model file (no 'meta' entry)")
+                meta = json.loads(str(d["meta"]))
+                if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+                    found = meta.get("format") if isinstance(meta, dict) else meta
+                    raise ValueError(f"{path}: unknown format {found!r}, expected {_FORMAT!r}")
+                arrays = {k: np.asarray(d[k]) for k in cls._ARRAYS}
+            return cls(config=AuditionConfig.from_dict(meta["config"]), provenance=meta["provenance"], **arrays)
+        except (EOFError, OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile) as exc:
+            # empty, truncated or damaged files, missing arrays, bad JSON, a config out of range
+            if isinstance(exc, ValueError) and str(path) in str(exc):
+                raise
+            raise ValueError(f"{path} is not a readable bvm binaural model file ({type(exc).__name__}: {exc}); "
+                             "make a new one with bvm calibrate-audio") from exc
 
     @classmethod
     def calibrate(cls, source: "HRIRSet | SphereHead", sounds: "Sequence[tuple[NDArray[np.float64], float]]",

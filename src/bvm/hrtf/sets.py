@@ -145,16 +145,19 @@ def load_sofa(path: str | Path) -> HRIRSet:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"SOFA file not found: {path}")
-    with h5py.File(path, "r") as f:
-        conv = f.attrs.get("SOFAConventions", b"")
-        conv = conv.decode() if isinstance(conv, bytes) else str(conv)
-        if conv != "SimpleFreeFieldHRIR":
-            raise ValueError(f"{path}: SOFAConventions is {conv!r}; only 'SimpleFreeFieldHRIR' is supported")
-        ir = np.asarray(f["Data.IR"], dtype=np.float64)
-        fs = float(np.ravel(f["Data.SamplingRate"])[0])
-        pos = np.asarray(f["SourcePosition"], dtype=np.float64)
-        ptype = f["SourcePosition"].attrs.get("Type", b"spherical")
-        ptype = ptype.decode() if isinstance(ptype, bytes) else str(ptype)
+    try:
+        with h5py.File(path, "r") as f:
+            conv = f.attrs.get("SOFAConventions", b"")
+            conv = conv.decode() if isinstance(conv, bytes) else str(conv)
+            if conv != "SimpleFreeFieldHRIR":
+                raise ValueError(f"{path}: SOFAConventions is {conv!r}; only 'SimpleFreeFieldHRIR' is supported")
+            ir = np.asarray(f["Data.IR"], dtype=np.float64)
+            fs = float(np.ravel(f["Data.SamplingRate"])[0])
+            pos = np.asarray(f["SourcePosition"], dtype=np.float64)
+            ptype = f["SourcePosition"].attrs.get("Type", b"spherical")
+            ptype = ptype.decode() if isinstance(ptype, bytes) else str(ptype)
+    except (OSError, KeyError, IndexError, TypeError) as exc:  # not HDF5, truncated, a field missing
+        raise ValueError(f"{path} is not a readable SOFA file ({type(exc).__name__}: {exc})") from exc
     if ptype != "spherical":
         raise ValueError(f"{path}: SourcePosition type {ptype!r} is not supported (need 'spherical')")
     if ir.ndim != 3 or ir.shape[1] != 2:

@@ -17,6 +17,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from bvm._config_io import checked_kwargs
+
 __all__ = ["VestibularConfig", "STANDARD_GRAVITY_M_S2"]
 
 #: Standard gravity (m/s^2), the default magnitude of G.
@@ -161,9 +163,5 @@ class VestibularConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "VestibularConfig":
-        """Inverse of :meth:`to_dict`; unknown keys are an error."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f"unknown VestibularConfig keys {sorted(unknown)}; allowed: {sorted(names)}")
-        return cls(**d)  # type: ignore[arg-type]
+        """Inverse of :meth:`to_dict`; unknown keys and wrong types are named (``bvm._config_io``)."""
+        return cls(**checked_kwargs(cls, d))

@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from bvm._config_io import checked_kwargs
+
 __all__ = ["StereoCamera", "read_middlebury_calib"]
 
 #: Relative tolerance when checking that two cameras of a pair share intrinsics (rectified).
@@ -198,8 +200,8 @@ class StereoCamera:
 
     @classmethod
     def from_dict(cls, d: dict[str, float | int]) -> "StereoCamera":
-        return cls(**{k: d[k] for k in (
-            "focal_px", "cx_px", "cy_px", "width_px", "height_px", "baseline_m", "doffs_px")})
+        """Inverse of :meth:`to_dict`; unknown, missing or mistyped keys are named (``bvm._config_io``)."""
+        return cls(**checked_kwargs(cls, d))
 
 
 _NUMBER = r"[-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?"

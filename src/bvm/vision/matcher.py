@@ -30,6 +30,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from bvm._config_io import checked_kwargs
+
 __all__ = ["MatcherConfig", "StereoMatcher", "MATCHER_MODES"]
 
 #: SGBM variants of OpenCV (name -> cv2 constant).
@@ -122,7 +124,8 @@ class MatcherConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "MatcherConfig":
-        return cls(**d)  # type: ignore[arg-type]
+        """Inverse of :meth:`to_dict`; unknown keys and wrong types are named (``bvm._config_io``)."""
+        return cls(**checked_kwargs(cls, d))
 
 
 def _check_images(left: NDArray, right: NDArray, min_width: int) -> None:

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
+from bvm._config_io import checked_kwargs
 from bvm.grid import GridSpec
 from bvm.vision.camera import StereoCamera
 from bvm.vision.cyclopean import ColumnWorkspace, check_rotation, column_measurements
@@ -73,10 +74,8 @@ class VisionConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "VisionConfig":
-        d = dict(d)
-        matcher = d.pop("matcher", None)
-        m = MatcherConfig() if matcher is None else MatcherConfig.from_dict(matcher)  # type: ignore[arg-type]
-        return cls(matcher=m, **d)  # type: ignore[arg-type]
+        """Inverse of :meth:`to_dict` (``matcher`` a nested table); unknown keys and wrong types are named."""
+        return cls(**checked_kwargs(cls, d))
 
 
 def _check_model_params(sigma_min_m: float, prior_occupancy: float, outlier_floor: float) -> None:
