@@ -1,4 +1,4 @@
-"""Gaze policy and exploration metrics (SPEC.md section 7) on hand-made maps with known answers."""
+"""Gaze policy and exploration metrics (docs/conventions.md section 7) on hand-made maps with known answers."""
 
 from __future__ import annotations
 

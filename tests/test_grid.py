@@ -18,7 +18,7 @@ def test_paper_grid_shape_and_base():
     spec = GridSpec()
     assert spec.shape == (10, 360, 90)
     assert spec.n_cells == 324_000
-    # b = (rho_max / rho_min)^(1/N): unit cells in log-b space (SPEC.md section 2).
+    # b = (rho_max / rho_min)^(1/N): unit cells in log-b space (docs/conventions.md section 2).
     assert math.log(spec.rho_max, spec.b) - math.log(spec.rho_min, spec.b) == pytest.approx(10.0)
     assert spec.theta_wraps
 

@@ -1,7 +1,7 @@
 """bvm.vision: camera, cyclopean reprojection (eq. 11), population code (eq. 10), occlusion model.
 
 Every kernel is checked against an independent float64 reference written straight from the
-paper / SPEC.md section 4 (or from first principles: triangulation, enumeration of occupancies).
+paper / docs/conventions.md section 4 (or from first principles: triangulation, enumeration of occupancies).
 """
 
 from __future__ import annotations
@@ -227,7 +227,7 @@ def test_population_code_against_scipy():
 
 
 def _occlusion_direct(P, u):
-    """The two sums of SPEC.md section 4 written term by term (cells c = 1..n)."""
+    """The two sums of docs/conventions.md section 4 written term by term (cells c = 1..n)."""
     n = P.shape[0] - 1
     out = np.zeros((2, n))
     for c in range(1, n + 1):

@@ -1,6 +1,6 @@
 """Entropy-driven active exploration: the gaze policy and the exploration metrics.
 
-Paper section IV-A (eqs. 12-13) and SPEC.md section 7. Everything here is a pure function
+Paper section IV-A (eqs. 12-13) and docs/conventions.md section 7. Everything here is a pure function
 of plain arrays (plus one small accumulator class, :class:`ExplorationSpan`); the entropy
 field ``H`` (eq. 12) and its backward-difference gradient (eq. 13) come from the core
 (``bvm.filter.entropy`` / ``bvm.filter.entropy_gradient`` or ``BVM.entropy_gradient()``).

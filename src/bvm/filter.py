@@ -94,7 +94,7 @@ class FilterConfig:
     prediction : str
         ``"marginal"`` (default): eq. (5) exactly as printed, the product of the antecedent's
         previous marginals ``P(v | a) P(O^-1 | a)``; ``"joint"``: the previous joint
-        ``P(O^-1, V = v | a)`` instead (SPEC.md section 3).
+        ``P(O^-1, V = v | a)`` instead (docs/conventions.md section 3).
     likelihood_ratio_floor : float
         Each likelihood pair is scaled to ``max = 1`` and its smaller member raised to at
         least this value, so that no single update drives a probability to exactly 0 or 1.
@@ -507,7 +507,7 @@ def information_gain(new: NDArray, old: NDArray, *, tol: float = STATE_CHANGE_TO
     """Mean ``KL(new || old)`` over the cells that changed, and their count.
 
     A cell changed when one of its 14 probabilities differs by more than ``tol`` (absolute).
-    Returns ``(0.0, 0)`` when nothing changed. (SPEC.md section 7, Fig. 12's metric.)
+    Returns ``(0.0, 0)`` when nothing changed. (docs/conventions.md section 7, Fig. 12's metric.)
     """
     _check_backend(backend)
     new, old = _check_pair(new, old)

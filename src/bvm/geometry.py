@@ -1,6 +1,6 @@
 """Rotations and head kinematics shared by the sensor models, the simulator and the loop.
 
-Frames (SPEC.md section 1, docs/design.md):
+Frames (docs/conventions.md section 1, docs/design.md):
 
 - {E}, the egocentric map frame: origin at the cyclopean point, fixed to the head's
   *neck* (the base of the pan-tilt unit), X right, Y down, Z forward. The map lives here;

@@ -1,11 +1,11 @@
-"""The egocentric log-spherical grid of the BVM (paper eqs. 1-2, SPEC.md section 2).
+"""The egocentric log-spherical grid of the BVM (paper eqs. 1-2, docs/conventions.md section 2).
 
 The grid is a pure description of space: it knows its edges, centres, volumes and
 how to convert between Cartesian points, spherical coordinates and cell indices.
 It holds no probabilities; sensor models produce arrays in its index space and the
 filter (``bvm.filter``) consumes them.
 
-Frame (SPEC.md section 1): X right, Y down, Z forward, origin at the cyclopean point.
+Frame (docs/conventions.md section 1): X right, Y down, Z forward, origin at the cyclopean point.
 Azimuth ``theta = atan2(X, Z)`` (positive to the right), elevation
 ``phi = atan2(-Y, hypot(X, Z))`` (positive up), distance ``rho = |(X, Y, Z)|``.
 
@@ -75,7 +75,7 @@ class GridSpec:
     d_phi_deg : float
         Elevation step in degrees; must divide the range.
 
-    The log base is ``b = (rho_max / rho_min) ** (1 / n_rho)`` (SPEC.md section 2 explains
+    The log base is ``b = (rho_max / rho_min) ** (1 / n_rho)`` (docs/conventions.md section 2 explains
     why the paper's printed formula must be read this way), so that every cell has unit
     length in log-b space: ``log_b rho_max - log_b rho_min = N``.
     """

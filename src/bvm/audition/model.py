@@ -1,4 +1,4 @@
-"""The Bayesian binaural sensor model (paper Fig. 6, SPEC.md section 5).
+"""The Bayesian binaural sensor model (paper Fig. 6, docs/conventions.md section 5).
 
 Variables: cell ``C``, occupancy ``O_C``, sound source ``S_C``, the ITD ``tau`` and the ILDs
 ``Delta L_k`` of the bands. Decomposition (Fig. 6)::

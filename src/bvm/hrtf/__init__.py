@@ -1,7 +1,7 @@
 """Head-related impulse responses: measured sets and the rigid-sphere head model.
 
-- :class:`HRIRSet` holds measured HRIRs in the project's angle convention (SPEC.md
-  section 1: azimuth positive to the RIGHT, elevation positive up; receiver 0 = LEFT ear).
+- :class:`HRIRSet` holds measured HRIRs in the project's angle convention
+  (docs/conventions.md section 1: azimuth positive to the RIGHT, elevation positive up; receiver 0 = LEFT ear).
   :func:`load_sofa` reads SOFA ``SimpleFreeFieldHRIR`` files (HDF5, via h5py) and
   :func:`load_mit_kemar` the MIT KEMAR ``.npz``; both convert the sets' counter-clockwise
   azimuth (90 deg = left) at load time.

@@ -1,6 +1,6 @@
 """Measured HRIR sets (SOFA, MIT KEMAR) converted to the project's angle convention.
 
-Project convention (SPEC.md section 1): head frame X right, Y down, Z forward; azimuth
+Project convention (docs/conventions.md section 1): head frame X right, Y down, Z forward; azimuth
 ``theta = atan2(X, Z)`` in ``(-pi, pi]``, positive to the RIGHT; elevation positive up;
 receiver 0 is the LEFT ear. The shipped sets use a counter-clockwise azimuth (90 deg =
 left), so ``theta_project = -azimuth_set``, wrapped into ``(-pi, pi]``. The conversion is

@@ -17,7 +17,7 @@ until its terms are negligible; terms that overflow are ones whose magnitude dec
 
 Ears sit on the interaural axis at head-frame azimuth ``-ear_azimuth`` (left) and
 ``+ear_azimuth`` (right), elevation 0 (default 90 deg: the classic sphere; Brown & Duda 1998
-use 100 deg). Head frame: X right, Y down, Z forward (SPEC.md section 1).
+use 100 deg). Head frame: X right, Y down, Z forward (docs/conventions.md section 1).
 
 >>> head = SphereHead()
 >>> ir = head.hrir(math.radians(90.0), 0.0, 1.5, fs_hz=16000.0, n_taps=128)

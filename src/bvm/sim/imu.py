@@ -18,7 +18,7 @@ Measurements (what a real unit outputs):
 - gyro ``= w_H + bias_g + noise``  (rad/s)
 - accelerometer: the specific force ``f_H = R_WH^T (acc_W - g_W) + bias_a + noise`` (m/s^2);
   at rest and level it reads ``(0, -g, 0)``: 9.81 m/s^2 pointing up (-Y). This is the
-  gravito-inertial term ``F = G - A`` of SPEC.md section 6 with the sign of a real sensor.
+  gravito-inertial term ``F = G - A`` of docs/conventions.md section 6 with the sign of a real sensor.
 
 Noise model (Xsens MTi figures of ``bvm.sim.config.ImuConfig``): white noise of standard
 deviation ``density * sqrt(rate_hz)`` per sample; a turn-on bias per axis drawn from

@@ -1,6 +1,6 @@
 """Vestibular sensing: the head's rotation from a gyroscope and an accelerometer (paper Fig. 7).
 
-The Bayesian model of Laurens & Droulez (2007) adapted to inertial sensors (SPEC.md section 6):
+The Bayesian model of Laurens & Droulez (2007) adapted to inertial sensors (docs/conventions.md section 6):
 state (orientation Theta, angular velocity Omega, linear acceleration A) with zero-mean normal
 priors on Omega and A; the gyro measures Omega (+ bias + noise), the accelerometer the specific
 force ``A - G(Theta)`` (+g upward at rest). Inference by a particle filter on quaternions

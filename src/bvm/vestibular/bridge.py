@@ -1,7 +1,7 @@
 """The bridge from the vestibular estimate to the map: rotation increments for ``BVM.rotate``.
 
 Frames: the vestibular filter gives ``q``, the IMU's orientation in a gravity-aligned world
-(body-to-world). The head frame {H} of SPEC.md section 1 is X right, Y down, Z forward. The
+(body-to-world). The head frame {H} of docs/conventions.md section 1 is X right, Y down, Z forward. The
 IMU is mounted on the head with the fixed rotation ``R_head_imu`` taking IMU-frame vectors to
 head-frame vectors (``v_H = R_head_imu @ v_IMU``); the default identity means the IMU's axes
 are the head's axes. :data:`R_HEAD_IMU_FLU` is the mounting of an IMU whose axes are

@@ -27,7 +27,7 @@ STANDARD_GRAVITY_M_S2 = 9.80665
 
 @dataclass(frozen=True)
 class VestibularConfig:
-    """Parameters of the Bayesian vestibular model (SPEC.md section 6, paper Fig. 7).
+    """Parameters of the Bayesian vestibular model (docs/conventions.md section 6, paper Fig. 7).
 
     Model priors and noises
     -----------------------

@@ -1,7 +1,7 @@
 """The Bayesian vestibular model of Laurens & Droulez (2007) for inertial sensors: the
 closed-form pieces shared by the particle filter and its Gaussian approximation.
 
-State ``xi^t = (Theta^t, Omega^t, A^t)`` (SPEC.md section 6, paper Fig. 7):
+State ``xi^t = (Theta^t, Omega^t, A^t)`` (docs/conventions.md section 6, paper Fig. 7):
 
 - ``Theta``: orientation of the IMU in the world, a body-to-world unit quaternion. The world
   frame is gravity aligned with ``+z`` up; its heading is the heading at the first sample.

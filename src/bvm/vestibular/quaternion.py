@@ -4,7 +4,7 @@ Convention: scalar first, ``q = [w, x, y, z]``, Hamilton product. A quaternion `
 describes the orientation of a body (the IMU) in the world maps body vectors to world
 vectors: ``v_world = rotate(q, v_body)`` (the same as ``quat_to_matrix(q) @ v_body``).
 Body-frame increments compose on the right: ``q_t = q_{t-1} * exp(omega dt)`` with
-``omega`` the angular velocity in the body frame (SPEC.md section 6).
+``omega`` the angular velocity in the body frame (docs/conventions.md section 6).
 
 Every function accepts arrays of shape ``(..., 4)`` / ``(..., 3)`` and broadcasts.
 The tests check them against :class:`scipy.spatial.transform.Rotation`.

@@ -1,7 +1,7 @@
 """Stereovision for the BVM: camera, calibration, matcher, cyclopean geometry, sensor model.
 
 Paper sections II-C.1 (sensor model, eq. 10), III-B.1 (vision system) and III-C (calibration,
-eq. 11); SPEC.md section 4. The pipeline is
+eq. 11); docs/conventions.md section 4. The pipeline is
 
 ``StereoMatcher.compute(left, right) -> (disparity, confidence)``
 ``VisionSensorModel.likelihood(disparity, confidence, R_EH=...) -> L (2, *spec.shape)``.

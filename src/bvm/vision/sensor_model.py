@@ -1,4 +1,4 @@
-"""The occlusion-aware vision sensor model (paper eq. 10, Yguel et al.; SPEC.md section 4).
+"""The occlusion-aware vision sensor model (paper eq. 10, Yguel et al.; docs/conventions.md section 4).
 
 Pure functional core:
 
@@ -120,7 +120,7 @@ def population_code(
 def occlusion_likelihood(P: NDArray[np.floating], *, prior_occupancy: float) -> NDArray[np.float64]:
     """Per-cell likelihoods ``(2, m, n)`` of ``m`` rays from their ``(m, n + 1)`` ``P_k(Z)``.
 
-    SPEC.md section 4 (Yguel et al.), cells ``c = 1..n``, ``u`` the prior occupancy::
+    docs/conventions.md section 4 (Yguel et al.), cells ``c = 1..n``, ``u`` the prior occupancy::
 
         P(Z | O_c = 1) = sum_{k<c} u (1-u)^(k-1) P_k + (1-u)^(c-1) P_c
         P(Z | O_c = 0) = sum_{k<c} u (1-u)^(k-1) P_k + sum_{k>c} u (1-u)^(k-2) P_k
@@ -147,7 +147,7 @@ def occlusion_likelihood(P: NDArray[np.floating], *, prior_occupancy: float) -> 
 
 
 class VisionSensorModel:
-    """Disparity + confidence -> per-cell likelihood ``(2, *spec.shape)`` (SPEC.md section 4).
+    """Disparity + confidence -> per-cell likelihood ``(2, *spec.shape)`` (docs/conventions.md section 4).
 
     Parameters
     ----------
