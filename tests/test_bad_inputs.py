@@ -16,6 +16,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 import pytest
+from test_persistence import SPEC, crafted_map
 
 from bvm import filter as bof
 from bvm.audition import AuditionConfig, BinauralFrontEnd, BinauralSensorModel
@@ -31,8 +32,6 @@ from bvm.vestibular import VestibularConfig
 from bvm.vision import MatcherConfig, StereoCamera, VisionConfig
 
 DOC = Path(__file__).resolve().parents[1] / "docs" / "bad-inputs.md"
-SPEC = GridSpec(n_rho=2, rho_min=1.0, rho_max=2.0, theta_range_deg=(-180.0, 180.0), d_theta_deg=90.0,
-                phi_range_deg=(-10.0, 10.0), d_phi_deg=10.0)
 SHAPE = (2, *SPEC.shape)
 
 
@@ -53,15 +52,6 @@ def _lik(**cells):
     for value in cells.values():
         L[:, 0, 0, 0] = value
     return L
-
-
-def _saved(tmp, **attrs):
-    path = tmp / "m.h5"
-    BVM(SPEC).save(path)
-    with h5py.File(path, "r+") as f:
-        for k, v in attrs.items():
-            f.attrs[k] = v
-    return path
 
 
 def _cli(*argv):
@@ -113,9 +103,9 @@ CASES = {
     "rotate-nan": lambda tmp: BVM(SPEC).rotate(math.nan),
     "load-missing": lambda tmp: BVM.load(tmp / "none.h5"),
     "load-text": lambda tmp: (tmp / "t.h5").write_text("hello") and BVM.load(tmp / "t.h5"),
-    "load-bad-json": lambda tmp: BVM.load(_saved(tmp, grid_spec="{not json")),
-    "load-nan-remainder": lambda tmp: BVM.load(_saved(tmp, rotation_remainder_cells=np.array([np.nan, 0.0]))),
-    "load-newer": lambda tmp: BVM.load(_saved(tmp, format_version=99)),
+    "load-bad-json": lambda tmp: BVM.load(crafted_map(tmp, grid_spec="{not json")),
+    "load-nan-remainder": lambda tmp: BVM.load(crafted_map(tmp, rotation_remainder_cells=np.array([np.nan, 0.0]))),
+    "load-newer": lambda tmp: BVM.load(crafted_map(tmp, format_version=99)),
     "grid-too-big": lambda tmp: GridSpec(d_phi_deg=1e-7),
     "grid-step": lambda tmp: GridSpec(d_theta_deg=7.0),
     "grid-rho": lambda tmp: GridSpec(rho_min=3.0, rho_max=2.0),

@@ -102,7 +102,8 @@ def test_a_save_killed_by_sigkill_leaves_no_partial_map(tmp_path):
 
 
 # --------------------------------------------------------------------- crafted files
-def _crafted(tmp_path, **attrs):
+def crafted_map(tmp_path, **attrs):
+    """A map file saved by BVM.save, then with ``attrs`` written over its root attributes."""
     path = tmp_path / "m.h5"
     BVM(SPEC).save(path)
     with h5py.File(path, "r+") as f:
@@ -124,4 +125,4 @@ def _crafted(tmp_path, **attrs):
 def test_crafted_map_files_are_refused_with_the_file_named(tmp_path, attrs, message):
     # Before: a raw JSONDecodeError, and a NaN remainder accepted (failing later in rotate).
     with pytest.raises(ValueError, match=message):
-        BVM.load(_crafted(tmp_path, **attrs))
+        BVM.load(crafted_map(tmp_path, **attrs))
