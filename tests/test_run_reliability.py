@@ -120,17 +120,23 @@ def test_rates_exclude_the_kernel_compilation(tmp_path, monkeypatch):
     assert res.metrics["timing"]["wall_s"] <= total - compile_s
 
 
-def test_a_slow_compilation_says_so_once(monkeypatch, capsys):
+def test_a_compilation_says_so_once(monkeypatch, capsys):
     # Before: with a cold cache the first step stalled 72 s with no message.
+    from numba import njit
+
     from bvm import warmup
 
     monkeypatch.setattr(warmup, "_shown", threading.Event())
-    with warmup.compile_notice(after_s=0.05):
-        time.sleep(0.3)
-    with warmup.compile_notice(after_s=0.05):
-        time.sleep(0.3)
-    with warmup.compile_notice(after_s=5.0):
-        pass
+
+    def twice(x):
+        return 2 * x
+
+    with warmup.compile_notice():
+        twice_jit = njit(cache=False)(twice)
+        assert twice_jit(1) == 2  # compiles: the notice
+        assert twice_jit(1.5) == 3.0  # compiles again: no second notice
+    with warmup.compile_notice():
+        assert twice_jit(2) == 4  # compiled already: nothing
     assert capsys.readouterr().err == warmup.NOTICE + "\n"
 
 

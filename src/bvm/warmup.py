@@ -4,8 +4,8 @@ The kernels are compiled on first use and cached on disk by Numba (``cache=True`
 the very first use on a machine is slow (about a minute on 2 cores). :func:`compile_kernels`
 does that once, up front: the filter's kernels on a tiny grid (every call the README tour
 makes) and a three-step closed-loop run on a coarse grid (the sensor models, the vestibular
-filter, the gaze policy). :func:`compile_notice` prints a one-line notice when compiling
-takes long, so that a cold start never looks like a hang.
+filter, the gaze policy). :func:`compile_notice` prints a one-line notice as soon as Numba
+starts compiling, so that a cold start never looks like a hang.
 """
 
 from __future__ import annotations
@@ -17,35 +17,34 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import numpy as np
+from numba.core import event as numba_event
 
-__all__ = ["compile_kernels", "compile_notice", "NOTICE", "NOTICE_AFTER_S"]
+__all__ = ["compile_kernels", "compile_notice", "NOTICE"]
 
 #: What a cold start prints (once, on stderr).
 NOTICE = "bvm: compiling kernels, about a minute, once (Numba caches them for later runs)"
-#: Seconds of silence before the notice: loading the cached kernels takes a few seconds on a busy
-#: 2-core machine, compiling them a minute or more.
-NOTICE_AFTER_S = 10.0
-
 
 _shown = threading.Event()
 
 
-def _show() -> None:
-    if not _shown.is_set():
-        _shown.set()
-        print(NOTICE, file=sys.stderr, flush=True)
+class _FirstCompile(numba_event.Listener):
+    """Prints :data:`NOTICE` when Numba starts compiling (a cache miss), once per process."""
+
+    def on_start(self, event: numba_event.Event) -> None:
+        if not _shown.is_set():
+            _shown.set()
+            print(NOTICE, file=sys.stderr, flush=True)
+
+    def on_end(self, event: numba_event.Event) -> None:
+        pass
 
 
 @contextmanager
-def compile_notice(after_s: float = NOTICE_AFTER_S) -> Iterator[None]:
-    """Print :data:`NOTICE` (once per process) if the body still runs after ``after_s`` seconds."""
-    timer = threading.Timer(after_s, _show)
-    timer.daemon = True
-    timer.start()
-    try:
+def compile_notice() -> Iterator[None]:
+    """Print :data:`NOTICE` if Numba compiles anything inside (kernels loaded from its cache
+    print nothing): Numba's event API reports each compilation as it starts."""
+    with numba_event.install_listener("numba:compile", _FirstCompile()):
         yield
-    finally:
-        timer.cancel()
 
 
 def _filter_kernels() -> None:
