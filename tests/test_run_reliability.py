@@ -103,6 +103,32 @@ def test_a_second_signal_while_saving_corrupts_nothing(tmp_path, monkeypatch, no
     assert signal.getsignal(signal.SIGINT) is sigint_before  # handlers restored
 
 
+def test_the_demo_stops_cleanly_and_overwrite_clears_the_previous_demo(tmp_path, no_sigterm_kill):
+    from bvm.experiment import run_demo
+
+    def stop_in(run_name, at_step):
+        def factory(name, n_steps):
+            def progress(done, total):
+                if name == run_name and done == at_step:
+                    os.kill(os.getpid(), signal.SIGTERM)
+            return progress
+        return factory
+
+    out = tmp_path / "demo"
+    base = small_config(egomotion=False, snapshot_times_s=(0.5, 1.0))
+    results = run_demo(out, base=base, progress_factory=stop_in("vision", 3))
+    assert list(results) == ["audio", "vision"] and results["vision"].interrupted_by == "SIGTERM"
+    assert not results["audio"].interrupted and len(results["vision"].diagnostics) == 3
+    assert (out / "comparison.md").read_text().count("\n| ") == 2 and (out / "summary.json").is_file()
+    assert (out / "fig12_information_gain_span.png").is_file() and not (out / "fused").exists()
+    (out / "fused").mkdir()
+    (out / "fused" / "fig11_fused.png").write_bytes(b"from an older demo")
+    results = run_demo(out, base=base, overwrite=True, progress_factory=stop_in("audio", 2))
+    assert list(results) == ["audio"] and results["audio"].exit_code == 143
+    assert sorted(p.name for p in out.iterdir()) == ["audio", "comparison.md", "fig11_single_speaker.png",
+                                                     "fig12_information_gain_span.png", "summary.json"]
+
+
 def test_rates_exclude_the_kernel_compilation(tmp_path, monkeypatch):
     # Before: a first run reported 0.4 Hz because compilation was counted in the loop's wall time.
     compile_s = 1.5
