@@ -58,6 +58,14 @@ def _cli(*argv):
     return lambda tmp: main([a.replace("{tmp}", str(tmp)) for a in argv])
 
 
+def _stepped(L, n_steps=30):
+    """A map after ``n_steps`` steps with ``L``."""
+    m = BVM(SPEC)
+    for _ in range(n_steps):
+        m.step(L)
+    return m
+
+
 def _npz(tmp, cut=None, drop=None):
     """The shipped binaural model, cut to ``cut`` bytes, or re-saved without the array ``drop``."""
     src = data_path("calibration", "binaural_qu_kemar_3m.npz")
@@ -94,8 +102,8 @@ CASES = {
     "lik-inf64": lambda tmp: BVM(SPEC).step(_lik(v=(np.inf, 1.0), dtype=np.float64)),
     "lik-negative": lambda tmp: BVM(SPEC).step(_lik(v=(-0.5, 1.0))),
     "lik-zero-pair": lambda tmp: BVM(SPEC).step(_lik(v=(0.0, 0.0))),
-    "lik-subnormal-pair": lambda tmp: BVM(SPEC).step(_lik(v=(math.exp(-95), math.exp(-96)))),
-    "lik-huge-float64": lambda tmp: BVM(SPEC).step(_lik(v=(1e50, 2e50), dtype=np.float64)),
+    "lik-subnormal-pair": lambda tmp: _stepped(_lik(v=(math.exp(-95), math.exp(-96)))),
+    "lik-huge-float64": lambda tmp: _stepped(_lik(v=(1e50, 2e50), dtype=np.float64)),
     "lik-contradiction": lambda tmp: BVM(SPEC).step(_lik(v=(1.0, 0.0)), _lik(v=(0.0, 1.0))),
     "lik-none": lambda tmp: BVM(SPEC).update(),
     "state-unnormalised": lambda tmp: BVM(SPEC, state=np.full((2, 7, *SPEC.shape), 0.1, np.float32)),
@@ -150,10 +158,10 @@ def test_every_row_has_a_case_and_every_case_a_row():
 def test_the_row_gets_what_the_table_says(row, tmp_path, capsys):
     outcome, fragment = _rows()[row]
     case = CASES[row]
-    if outcome == "accepted":
-        result = case(tmp_path)
-        if isinstance(result, int):
-            assert result == 0
+    if outcome == "accepted":  # and the map stays finite and normalised
+        state = case(tmp_path).state
+        assert np.all(np.isfinite(state)) and np.all(state >= 0)
+        np.testing.assert_allclose(state.sum(axis=(0, 1), dtype=np.float64), 1.0, atol=1e-4)
         return
     if outcome == "exit 2":
         assert case(tmp_path) == 2

@@ -131,18 +131,25 @@ _LIK_SHAPE = (2, *_SMALL.shape)
 _STATE_SHAPE = (2, 7, *_SMALL.shape)
 
 
-def _cast(a, dtype):
-    with np.errstate(all="ignore"):  # float64 -> float32 overflows and underflows on purpose
-        return a.astype(dtype)
+def _scaled_cast(a, scale, dtype):
+    with np.errstate(all="ignore"):  # the product and the float32 cast over- and underflow on purpose
+        return (a * scale).astype(dtype)
+
+
+#: Per-cell scales that move a whole pair to the ends of float32's range (or beyond it).
+_SCALES = st.sampled_from([1.0, 1e-39, 1e-40, 1e-42, 1e-45, 3e38, 1e39, 1e50])
 
 
 def _arrays(shape, fill):
     """Float32 or float64 arrays of ``shape`` drawn from :data:`_VALUES` (cast after drawing):
     dense ones, and ones mostly ``fill`` with a few drawn values (so that valid arrays with
-    extreme entries are common, not only arrays with some invalid entry)."""
+    extreme entries are common, not only arrays with some invalid entry); the cells (the
+    last three axes) of either are then scaled by :data:`_SCALES`, so that both members of a
+    pair are subnormal or huge together."""
     values = st.one_of(hnp.arrays(np.float64, shape, elements=_VALUES),
                        hnp.arrays(np.float64, shape, elements=_VALUES, fill=st.just(fill)))
-    return st.tuples(values, st.sampled_from([np.float32, np.float64])).map(lambda t: _cast(*t))
+    scales = hnp.arrays(np.float64, shape[-3:], elements=_SCALES, fill=st.just(1.0))
+    return st.tuples(values, scales, st.sampled_from([np.float32, np.float64])).map(lambda t: _scaled_cast(*t))
 
 
 _PROPERTY = settings(max_examples=150, deadline=None, derandomize=True,
