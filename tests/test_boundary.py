@@ -40,7 +40,7 @@ def _reference_occupancy(pair, n_steps, cfg=FilterConfig()):
     for _ in range(n_steps):
         ref = predict_ref(ref, SPEC.shape, SPEC.theta_wraps, eps=cfg.eps, eps_v=cfg.eps_v,
                           outside_prior=cfg.outside_prior, decay=cfg.decay,
-                          prior_occupancy=cfg.prior_occupancy, prediction=cfg.prediction)
+                          prior_occupancy=cfg.prior_occupancy, prediction=cfg.prediction, p_still=cfg.p_still)
         ref = update_ref(ref, [lik], floor=cfg.likelihood_ratio_floor)
     return ref[1].sum(axis=0)
 
