@@ -52,7 +52,7 @@ def test_sigterm_saves_everything_and_exits_143(tmp_path):
     out = tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "bvm.cli", "run", "single_speaker", "--modality", "audio", "--duration", "60",
-         "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.PIPE, cwd=REPO,
+         "--out", str(out)], stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, cwd=REPO,
         env={**os.environ, "MPLBACKEND": "Agg"})
     err = bytearray()
     reader = threading.Thread(target=lambda: [err.extend(c) for c in iter(lambda: proc.stderr.read1(4096), b"")])
@@ -65,8 +65,8 @@ def test_sigterm_saves_everything_and_exits_143(tmp_path):
         time.sleep(0.1)
     assert proc.poll() is None, bytes(err).decode(errors="replace")
     proc.send_signal(signal.SIGTERM)
-    stdout, _ = proc.communicate(timeout=120)
-    reader.join()
+    proc.wait(timeout=120)
+    reader.join()  # the reader has all of stderr once the process closed it
     text = bytes(err).decode(errors="replace")
     assert proc.returncode == 143, text
     assert "interrupted (SIGTERM)" in text and "Traceback" not in text
