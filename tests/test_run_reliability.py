@@ -119,7 +119,9 @@ def test_the_demo_stops_cleanly_and_overwrite_clears_the_previous_demo(tmp_path,
     results = run_demo(out, base=base, progress_factory=stop_in("vision", 3))
     assert list(results) == ["audio", "vision"] and results["vision"].interrupted_by == "SIGTERM"
     assert not results["audio"].interrupted and len(results["vision"].diagnostics) == 3
-    assert (out / "comparison.md").read_text().count("\n| ") == 2 and (out / "summary.json").is_file()
+    table = (out / "comparison.md").read_text()
+    assert "| audio |" in table and "| vision |" in table and "| fused |" not in table
+    assert set(json.loads((out / "summary.json").read_text())) == {"audio", "vision"}
     assert (out / "fig12_information_gain_span.png").is_file() and not (out / "fused").exists()
     (out / "fused").mkdir()
     (out / "fused" / "fig11_fused.png").write_bytes(b"from an older demo")

@@ -97,4 +97,7 @@ def main() -> int:  # pragma: no cover - exercised by make setup
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # Through the imported module, not this __main__ copy: one notice flag for the whole process.
+    from bvm import warmup
+
+    sys.exit(warmup.main())
