@@ -1,4 +1,4 @@
-"""The Bayesian binaural sensor model (paper Fig. 6, SPEC.md section 5).
+"""The Bayesian binaural sensor model (paper Fig. 6, docs/conventions.md section 5).
 
 Variables: cell ``C``, occupancy ``O_C``, sound source ``S_C``, the ITD ``tau`` and the ILDs
 ``Delta L_k`` of the bands. Decomposition (Fig. 6)::
@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import json
 import math
+import zipfile
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from collections.abc import Sequence
@@ -318,18 +319,26 @@ class BinauralSensorModel:
         path = Path(path)
         if not path.is_file():
             raise FileNotFoundError(f"binaural model file not found: {path} (make one with bvm calibrate-audio)")
-        with np.load(path, allow_pickle=False) as d:
-            if "meta" not in d.files:
-                raise ValueError(f"{path} is not a bvm binaural model file")
-            meta = json.loads(str(d["meta"]))
-            if meta.get("format") != _FORMAT:
-                raise ValueError(f"{path}: unknown format {meta.get('format')!r}, expected {_FORMAT!r}")
-            arrays = {k: np.asarray(d[k]) for k in cls._ARRAYS}
-        cfg = dict(meta["config"])
-        cfg.setdefault("itd_method", "summary")  # files written before the option: the summary ITD
-        return cls(config=AuditionConfig.from_dict(cfg), provenance=meta["provenance"],
-                   itd_weight=float(meta.get("itd_weight", 1.0)), ild_weight=float(meta.get("ild_weight", 1.0)),
-                   **arrays)
+        try:
+            with np.load(path, allow_pickle=False) as d:
+                if "meta" not in d.files:
+                    raise ValueError(f"{path} is not a bvm binaural model file (no 'meta' entry)")
+                meta = json.loads(str(d["meta"]))
+                if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+                    found = meta.get("format") if isinstance(meta, dict) else meta
+                    raise ValueError(f"{path}: unknown format {found!r}, expected {_FORMAT!r}")
+                arrays = {k: np.asarray(d[k]) for k in cls._ARRAYS}
+            cfg = dict(meta["config"])
+            cfg.setdefault("itd_method", "summary")  # files written before the option: the summary ITD
+            return cls(config=AuditionConfig.from_dict(cfg), provenance=meta["provenance"],
+                       itd_weight=float(meta.get("itd_weight", 1.0)), ild_weight=float(meta.get("ild_weight", 1.0)),
+                       **arrays)
+        except (EOFError, OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile) as exc:
+            # empty, truncated or damaged files, missing arrays, bad JSON, a config out of range
+            if isinstance(exc, ValueError) and str(path) in str(exc):
+                raise
+            raise ValueError(f"{path} is not a readable bvm binaural model file ({type(exc).__name__}: {exc}); "
+                             "make a new one with bvm calibrate-audio") from exc
 
     @classmethod
     def calibrate(cls, source: "HRIRSet | SphereHead", sounds: "Sequence[tuple[NDArray[np.float64], float]]",

@@ -17,7 +17,7 @@ before ``t_mix`` (Polack's statistical model of late reverberation).
 The result is scaled so that the direct path is the HRIR itself (an anechoic rendering is
 the direct path alone) and an image at ``r_i`` has ``r_0 / r_i`` of its level (``r_0`` the
 source distance, metres).
-Head frame: X right, Y down, Z forward (SPEC.md section 1); room frame: x, y horizontal,
+Head frame: X right, Y down, Z forward (docs/conventions.md section 1); room frame: x, y horizontal,
 z up; the head looks along ``yaw_rad`` in the room's xy plane.
 """
 

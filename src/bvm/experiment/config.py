@@ -150,9 +150,4 @@ class ExperimentConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "ExperimentConfig":
-        kw = checked_kwargs(cls, d, tuples=("snapshot_times_s",))
-        if "grid" in kw:
-            kw["grid"] = GridSpec.from_dict(kw["grid"])
-        if kw.get("filter") is not None:
-            kw["filter"] = FilterConfig.from_dict(kw["filter"])
-        return cls(**kw)
+        return cls(**checked_kwargs(cls, d))
