@@ -158,6 +158,19 @@ def test_head_pose_moves_the_heard_direction(model, qu, test_speech):
     assert not q.detected and math.isnan(q.theta) and np.allclose(q.prob, 0.25)
 
 
+def test_unresolved_elevation_resolves_to_the_map_horizon_with_a_tilted_head(model, qu, test_speech):
+    """A horizontal-only calibration cannot tell the elevations along one head-frame meridian
+    apart; with the head tilted down, the MAP goes to the map's horizon (where a talker's mouth
+    is), not to the head's horizontal plane."""
+    cues = _cues(model, qu, test_speech, 30.0)
+    R = head_rotation(0.0, math.radians(-20.0))
+    post = model.source_posterior(cues, SPEC, R_EH=R)
+    assert post.detected and abs(post.phi) <= math.radians(SPEC.d_phi_deg)
+    # and that map direction is heard where the cues say: head-frame azimuth 30 deg
+    th_h, _ = direction_to_angles(R.T @ angles_to_direction(post.theta, post.phi))
+    assert _ang_err_deg(float(th_h), math.radians(30.0)) <= 3.0
+
+
 def test_held_out_directions_accuracy_guard(model, qu, test_speech):
     """Calibrated every 10 deg, tested 5 deg off the calibration sites (benchmark: finer split)."""
     errs, fb = [], 0

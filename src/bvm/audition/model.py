@@ -67,7 +67,7 @@ P_SOURCE_GIVEN_OCCUPIED = 0.5
 _CACHE_SIZE = 8
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 _FORMAT = "bvm-binaural-model-1"
-#: Log-likelihood handicap per radian of head-frame elevation, used only to break MAP ties.
+#: Log-likelihood handicap per radian of map-frame elevation, used only to break exact MAP ties.
 _TIE_BREAK = 1e-6
 
 
@@ -286,16 +286,17 @@ class BinauralSensorModel:
         p_s = P_SOURCE_GIVEN_OCCUPIED * occupancy_prior
         if not cues.detected:
             return SourceEstimate(np.full(spec.shape, p_s, np.float32), math.nan, math.nan, math.nan, False)
-        flat, el = self._index_map(spec, R)
-        abs_el = np.abs(el)
+        flat, _ = self._index_map(spec, R)
         raw = np.take(self.log_ratio_table(cues).ravel(), flat)
         cap = self.config.max_log_ratio
         lr = np.clip(raw, -cap, cap)
         prob = expit(lr + math.log(p_s / (1.0 - p_s))).astype(np.float32)
         # the MAP: among the cells at the capped maximum, the largest uncapped evidence; directions
-        # the cues cannot tell apart (elevations of a horizontal-only calibration) resolve toward
-        # the head's horizontal plane
-        key = np.where(lr == lr.max(), raw, -np.inf) - _TIE_BREAK * abs_el[None]
+        # the cues cannot tell apart (the elevations along one head-frame meridian, for a
+        # horizontal-only calibration) resolve toward the map's horizontal plane: the neck is
+        # level, and a talker's mouth is near it wherever the head happens to be tilted
+        abs_el_map = np.abs(spec.phi_centers)[None, None, :]
+        key = np.where(lr == lr.max(), raw, -np.inf) - _TIE_BREAK * abs_el_map
         i, j, k = np.unravel_index(int(np.argmax(key)), lr.shape)
         return SourceEstimate(prob, float(spec.theta_centers[j]), float(spec.phi_centers[k]),
                               float(spec.rho_centers[i]), True)
