@@ -37,3 +37,13 @@ def test_unknown_modality_is_refused_by_the_parser(tmp_path, capsys):
     assert main(["run", "single_speaker", "--modality", "smell", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert err.startswith("bvm run: error: argument --modality") and len(err.strip().splitlines()) == 1
+
+
+def test_run_with_the_printed_equations_saves_them(tmp_path):
+    out = tmp_path / "printed"
+    argv = ["run", "single_speaker", "--modality", "vision", "--equations", "printed", "--duration", "0.2",
+            "--width", "64", "--height", "48", "--no-egomotion", "--out", str(out)]
+    assert main(argv) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["experiment"]["equations"] == "printed" and cfg["filter"]["prediction"] == "marginal"
+    assert main(["run", "single_speaker", "--equations", "typeset", "--out", str(tmp_path / "x")]) == 2

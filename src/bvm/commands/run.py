@@ -8,6 +8,7 @@ import sys
 from collections.abc import Callable
 
 from bvm.experiment import MODALITY_CHOICES, ExperimentConfig, run_experiment
+from bvm.experiment.config import EQUATION_SETS
 from bvm.sim.scenario import shipped_scenario_names
 
 NAME = "run"
@@ -54,6 +55,9 @@ def add_experiment_arguments(p: argparse.ArgumentParser, *, duration_default: fl
     p.add_argument("--width", type=_image_side, default=d.image_width_px, help="rendered image width, px")
     p.add_argument("--height", type=_image_side, default=d.image_height_px, help="rendered image height, px")
     p.add_argument("--no-egomotion", action="store_true", help="do not run the vestibular filter / map rotation")
+    p.add_argument("--equations", choices=EQUATION_SETS, default=d.equations,
+                   help="'printed': the paper's equations as printed where bvm departs from them "
+                        "(docs/design.md); default %(default)s")
     p.add_argument("--viewer-hz", type=_positive(1000.0, "Hz"), default=None,
                    help="also write run.rrd for the rerun viewer at this many frames per second (needs bvm[viewer])")
     p.add_argument("--out", required=True, help="results folder")
@@ -82,7 +86,7 @@ def config_from_args(args: argparse.Namespace, *, scenario: str, modality: str) 
     cfg = ExperimentConfig(
         scenario=scenario, modality=modality, duration_s=args.duration, seed=args.seed, rate_hz=args.rate_hz,
         image_width_px=args.width, image_height_px=args.height, egomotion=not args.no_egomotion,
-        viewer_rate_hz=args.viewer_hz,
+        viewer_rate_hz=args.viewer_hz, equations=args.equations,
     )
     if cfg.n_steps > MAX_STEPS:
         raise ValueError(f"--duration {args.duration:g} s at --rate-hz {args.rate_hz:g} is {cfg.n_steps:,} steps; "
