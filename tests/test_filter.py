@@ -33,7 +33,7 @@ FLAT = GridSpec(n_rho=1, theta_range_deg=(-180.0, 180.0), d_theta_deg=60.0,
 GRIDS = {"full": FULL, "partial": PARTIAL, "flat": FLAT}
 CONFIGS = {
     # eq. (5) as printed (uniform velocity prior) and the joint option, each with a still prior
-    "marginal": FilterConfig.paper_literal(eps=0.03, eps_v=0.05, outside_prior=0.2),
+    "marginal": dataclasses.replace(FilterConfig.paper_literal(), eps=0.03, eps_v=0.05, outside_prior=0.2),
     "marginal_still": FilterConfig(eps=0.03, eps_v=0.05, outside_prior=0.2, prediction="marginal", p_still=0.8),
     "joint": FilterConfig(eps=0.03, eps_v=0.05, outside_prior=0.7, prediction="joint", p_still=1.0 / 7.0),
     "joint_still": FilterConfig(eps=0.03, eps_v=0.05, outside_prior=0.7, prediction="joint", p_still=0.9),

@@ -79,7 +79,7 @@ class FilterConfig:
     """Parameters of the Bayesian Occupancy Filter (defaults defined here only).
 
     The defaults are the setting the experiments use, chosen by measurement against the
-    simulator's ground truth (docs/design.md, "Velocity prior"): a still-biased velocity prior
+    simulator's ground truth (docs/design.md, "Departures from the printed equations"): a still-biased velocity prior
     and the joint prediction, so that static evidence persists while the gaze is elsewhere.
     :meth:`FilterConfig.paper_literal` is eq. (5) exactly as printed (uniform ``P(V)``,
     marginal prediction), under which an unobserved occupied cell next to free space loses
@@ -160,11 +160,10 @@ class FilterConfig:
             )
 
     @classmethod
-    def paper_literal(cls, **changes: float) -> "FilterConfig":
+    def paper_literal(cls) -> "FilterConfig":
         """Eq. (5) as printed: uniform ``P(V)`` (``p_still = 1/7``), marginal prediction, and the
-        former default ``eps = 1e-3``; ``changes`` override single fields (e.g. ``eps=0.01``)."""
-        base = {"p_still": P_STILL_UNIFORM, "prediction": "marginal", "eps": 1e-3}
-        return cls(**{**base, **changes})  # type: ignore[arg-type]
+        former default ``eps = 1e-3`` (change single fields with ``dataclasses.replace``)."""
+        return cls(p_still=P_STILL_UNIFORM, prediction="marginal", eps=1e-3)
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)
