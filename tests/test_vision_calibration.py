@@ -279,9 +279,7 @@ def test_cli_swap_and_errors(tmp_path, rendered, capsys):
     assert cli_main(args + ["--swap"]) == 0
     assert json.loads(out.read_text())["swapped"] is True
     # No square size: refused by argparse (exit code 2) rather than silently assumed.
-    with pytest.raises(SystemExit) as exc:
-        cli_main(["calibrate-stereo", str(folder), "--out", str(out)])
-    assert exc.value.code == 2
+    assert cli_main(["calibrate-stereo", str(folder), "--out", str(out)]) == 2
     assert "--square-mm" in capsys.readouterr().err
     # An unreadable image is named.
     (folder / "left03.jpg").write_bytes(b"not an image")
