@@ -20,6 +20,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "bvm.commands.calibrate_stereo",
     "bvm.commands.calibrate_imu_camera",
     "bvm.commands.calibrate_audio",
+    "bvm.commands.replay",
+    "bvm.commands.export",
 )
 
 

@@ -53,15 +53,26 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help="a shipped scenario name (single_speaker, two_speakers) or a .toml path")
     p.add_argument("--modality", choices=MODALITY_CHOICES, default="fused", help="which senses feed the map")
     add_experiment_arguments(p, duration_default=30.0)
+    p.add_argument("--record", default=None, metavar="BAG",
+                   help="also write the run's sensor streams as a ROS 2 bag (run.mcap: one MCAP file; "
+                        "another path: a rosbag2 folder); topics as in topics/sim_impep.toml")
 
 
 def run(args: argparse.Namespace) -> int:
     cfg = config_from_args(args, scenario=args.scenario, modality=args.modality)
-    res = run_experiment(cfg, args.out, overwrite=args.overwrite, progress=progress_bar(args.modality, cfg.n_steps))
+    recorder = None
+    if args.record is not None:
+        from bvm.bags import SimRecorder
+
+        recorder = SimRecorder(args.record, overwrite=args.overwrite)
+    res = run_experiment(cfg, args.out, overwrite=args.overwrite, progress=progress_bar(args.modality, cfg.n_steps),
+                         recorder=recorder)
     m = res.metrics
     if res.interrupted:
         print(f"interrupted after {m['steps']} steps; what was computed is saved in {res.out_dir}", file=sys.stderr)
     print(f"results: {res.out_dir.resolve()}")
+    if recorder is not None:
+        print(f"  bag: {recorder.path} ({recorder.n_messages} messages)")
     print(f"  first fixation of the speaker: {m['time_to_first_fixation_s']}")
     print(f"  final exploration span: {m['exploration_span_final']:.3f}; "
           f"loop rate (incl. rendering): {m['timing']['rate_including_rendering_hz']:.1f} Hz")

@@ -79,8 +79,9 @@ class SimVisionSource:
         self.sim, self.matcher, self.times = sim, matcher, times
         self.period_s = 1.0 / rate_hz
         self._next_t = 0.0
-        #: The newest rendered left image (for the viewer), or None before the first frame.
+        #: The newest rendered left and right images (for the viewer and recordings), None before the first frame.
         self.last_left: np.ndarray | None = None
+        self.last_right: np.ndarray | None = None
 
     def poll(self) -> list[StereoFrame]:
         t = self.sim.t
@@ -92,7 +93,7 @@ class SimVisionSource:
         c1 = time.perf_counter()
         disparity, confidence = self.matcher.compute(left, right)
         c2 = time.perf_counter()
-        self.last_left = left
+        self.last_left, self.last_right = left, right
         self.times.add("render", c1 - c0)
         self.times.add("stereo_matching", c2 - c1)
         return [StereoFrame(t=t, disparity=disparity, confidence=confidence, R_EH=self.sim.R_EH)]

@@ -50,12 +50,14 @@ _SGBM_STEP = 16
 _CACHE_ENV = "BVM_CACHE_DIR"
 
 
-def vision_config(spec: GridSpec, camera: StereoCamera, *, equations: str = "bvm") -> VisionConfig:
-    """The vision model's options for ``camera`` on ``spec``: ``sigma_min`` at the map's reach,
-    scaled with the square of the measured distance nearer in (``sigma_reference_m``), or, with
-    ``equations="printed"``, the same ``sigma_min`` at every distance (eq. 10 as printed)."""
+def vision_config(spec: GridSpec, camera: StereoCamera, *, equations: str = "bvm",
+                  reprojection_error_px: float = SIM_REPROJECTION_ERROR_PX) -> VisionConfig:
+    """The vision model's options for ``camera`` on ``spec``: ``sigma_min`` at the map's reach (from the
+    pair's largest disparity error, pixels), scaled with the square of the measured distance nearer
+    in (``sigma_reference_m``), or, with ``equations="printed"``, the same ``sigma_min`` at every
+    distance (eq. 10 as printed)."""
     _check_equations(equations)
-    sigma = sigma_min_from_reprojection(camera, SIM_REPROJECTION_ERROR_PX, rho_m=spec.rho_max)
+    sigma = sigma_min_from_reprojection(camera, reprojection_error_px, rho_m=spec.rho_max)
     return VisionConfig(sigma_min_m=sigma, sigma_reference_m=None if equations == "printed" else spec.rho_max)
 
 

@@ -27,7 +27,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,7 +63,25 @@ from bvm.vision import StereoMatcher, VisionSensorModel
 from bvm.viewer import ViewerFrame, export_rerun
 from bvm.viz import MapSnapshot
 
-__all__ = ["ExperimentResult", "run_experiment", "resolve_scenario", "prepare_output_dir"]
+__all__ = ["ExperimentResult", "run_experiment", "resolve_scenario", "prepare_output_dir", "RunRecorder"]
+
+
+class RunRecorder(Protocol):
+    """Records a run's sensor streams (``bvm.bags.SimRecorder`` writes a ROS 2 bag).
+
+    ``wrap`` gets the simulator, the configs of ``config.json`` and the loop's sources and head, and
+    returns the ones the loop will use (wrappers that record what passes through); ``step`` is called
+    after each loop step, ``close`` once at the end (also after Ctrl-C), ``abort`` on an error.
+    """
+
+    def wrap(self, sim: Simulator, configs: dict[str, Any], vision: Any, audition: Any, inertial: Any,
+             head: Any) -> tuple[Any, Any, Any, Any]: ...
+
+    def step(self, sim: Simulator, diag: StepDiagnostics) -> None: ...
+
+    def close(self, sim: Simulator) -> None: ...
+
+    def abort(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -107,7 +125,7 @@ def _speaker_sources(scenario: Scenario) -> list[str]:
     return [s.name for s in scenario.sources if s.object is not None]
 
 
-def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
+def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes, recorder: RunRecorder | None = None
            ) -> tuple[Simulator, PerceptionLoop, SimVisionSource | None, SimAudioSource | None, dict[str, Any]]:
     camera = scenario.sim.camera
     if cfg.image_width_px is not None and cfg.image_height_px is not None:
@@ -150,12 +168,15 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
         pan_speed_deg_s=head.pan_max_speed_deg_s, tilt_speed_deg_s=head.tilt_max_speed_deg_s,
         fixation_exclusion_deg=cfg.fixation_exclusion_deg,
     )
+    configs["exploration"] = exploration.to_dict()
+    sources: tuple[Any, Any, Any, Any] = (vision_src, audio_src, inertial_src, SimHead(sim))
+    if recorder is not None:
+        sources = recorder.wrap(sim, configs, *sources)
     loop = PerceptionLoop(
-        spec, config=loop_cfg, map=bvm_map, vision=vision_src, audition=audio_src, inertial=inertial_src,
-        vision_model=vis_model, audition_model=aud_model, egomotion=egomotion, head=SimHead(sim),
+        spec, config=loop_cfg, map=bvm_map, vision=sources[0], audition=sources[1], inertial=sources[2],
+        vision_model=vis_model, audition_model=aud_model, egomotion=egomotion, head=sources[3],
         clock=SimClock(sim), exploration=exploration,
     )
-    configs["exploration"] = loop.exploration.to_dict()
     return sim, loop, vision_src, audio_src, configs
 
 
@@ -166,12 +187,14 @@ def run_experiment(
     overwrite: bool = False,
     progress: Callable[[int, int], None] | None = None,
     figures: bool = True,
+    recorder: RunRecorder | None = None,
 ) -> ExperimentResult:
-    """Run ``config`` and write the results folder (module docstring). ``progress(done, total)`` per step."""
+    """Run ``config`` and write the results folder (module docstring). ``progress(done, total)`` per step;
+    ``recorder`` records the sensor streams (e.g. ``bvm.bags.SimRecorder``: a ROS 2 bag)."""
     out = prepare_output_dir(out_dir, overwrite=overwrite)
     scenario = resolve_scenario(config.scenario)
     times = FrontEndTimes()
-    sim, loop, vision_src, audio_src, configs = _build(config, scenario, times)
+    sim, loop, vision_src, audio_src, configs = _build(config, scenario, times, recorder)
     (out / "config.json").write_text(json.dumps(configs, indent=2, default=str))
 
     speakers = _speaker_sources(scenario)
@@ -206,11 +229,20 @@ def run_experiment(
                 images={"left": image} if image is not None else None,
                 metrics={"information_gain": d.information_gain, "exploration_span": d.span},
             ))
+        if recorder is not None:
+            recorder.step(sim, d)
         if progress is not None:
             progress(d.step + 1, total)
 
     wall0 = time.perf_counter()
-    result = loop.run(total, progress=on_step)
+    try:
+        result = loop.run(total, progress=on_step)
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
+    if recorder is not None:
+        recorder.close(sim)
     wall = time.perf_counter() - wall0
     diags = result.diagnostics
     if diags and (not snapshots or snapshots[-1].t_s < diags[-1].t):
