@@ -110,9 +110,29 @@ def _open(path: Path) -> Any:
     except FileNotFoundError:
         raise FileNotFoundError(f"bag {path} not found") from None
     except Exception as exc:  # rosbags raises its own error types for damaged files
+        where = _mcap_damage(path) if path.suffix == ".mcap" else None
+        if where is not None:
+            raise ValueError(f"bag {path} is truncated or damaged: {where} ({type(exc).__name__}: {exc}); "
+                             "`mcap recover` (Foxglove's mcap CLI) can salvage the complete chunks") from None
         raise ValueError(f"bag {path} cannot be opened ({type(exc).__name__}: {exc}); "
                          f"is it a complete ROS bag ({_size(path)})?") from None
     return reader
+
+
+def _mcap_damage(path: Path) -> str | None:
+    """Where an MCAP file stops making sense: the byte offset after its last complete record."""
+    from mcap.stream_reader import StreamReader
+
+    size = path.stat().st_size
+    with path.open("rb") as fh:
+        last_ok = 0
+        try:
+            for _ in StreamReader(fh, emit_chunks=True).records:
+                last_ok = fh.tell()
+        except Exception as exc:
+            return (f"the file ({size} bytes) ends or breaks inside the record at byte offset {last_ok} "
+                    f"({type(exc).__name__})")
+    return None
 
 
 def _size(path: Path) -> str:

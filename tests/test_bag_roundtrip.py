@@ -1,0 +1,231 @@
+"""Issue 16 round trips: a simulated run recorded as a ROS 2 bag and replayed open loop gives the live
+run's map and gaze decisions; so does the same bag re-written by an independent writer (mcap-ros2-support),
+a rosbag2 folder, and the bag as another robot head would have written it (other topic and joint names,
+joint signs, BGR images, a 4-channel audio layout, an IMU in a REP 103 frame) read through its own topics file.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from bag_helpers import record_sim, small_config, transcode_with_mcap_ros2
+
+from bvm.bags import ReplayConfig, load_topics, read_bag, replay_bag
+from bvm.bags.messages import MSG
+from bvm.bags.topics import default_topics_path
+from bvm.experiment import run_experiment
+from bvm.map import BVM
+
+#: float32 tolerance on the filter's state (probabilities).
+STATE_ATOL = 1e-6
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    root = tmp_path_factory.mktemp("rec")
+    cfg = small_config(2.0)
+    live = record_sim(root / "live", root / "run.mcap", cfg)
+    return {"root": root, "cfg": cfg, "live": live, "bag": root / "run.mcap",
+            "topics": load_topics(default_topics_path())}
+
+
+def _same_run(live, rep, live_map: Path, rep_map: Path) -> None:
+    a, b = BVM.load(live_map).state, BVM.load(rep_map).state
+    assert a.shape == b.shape
+    np.testing.assert_allclose(b, a, rtol=0, atol=STATE_ATOL)
+    assert len(rep.diagnostics) == len(live.diagnostics)
+    for d1, d2 in zip(live.diagnostics, rep.diagnostics):
+        assert (d2.gaze, d2.gaze_source, d2.sensors, d2.n_readings) == (d1.gaze, d1.gaze_source, d1.sensors,
+                                                                        d1.n_readings), f"step {d1.step}"
+
+
+def test_replay_gives_the_live_map_and_gaze_decisions(recorded: dict, tmp_path: Path) -> None:
+    rep = replay_bag(recorded["bag"], recorded["topics"], tmp_path / "rep", figures=False)
+    live = recorded["live"]
+    _same_run(live, rep, live.out_dir / "map.h5", rep.out_dir / "map.h5")
+    g = rep.metrics["gaze"]
+    assert g["recorded_commands"] == g["commands_sent"] > 0
+    assert g["agreement"] == 1.0
+    # the map moved away from the prior (the comparison is not between two empty maps)
+    assert np.abs(BVM.load(rep.out_dir / "map.h5").occupancy - 0.5).max() > 0.2
+    rows = (tmp_path / "rep" / "gaze.csv").read_text().splitlines()
+    assert len(rows) == 1 + len(live.diagnostics)
+
+
+def test_recording_leaves_the_run_unchanged(recorded: dict, tmp_path: Path) -> None:
+    plain = run_experiment(recorded["cfg"], tmp_path / "plain", figures=False)
+    np.testing.assert_array_equal(BVM.load(plain.out_dir / "map.h5").state,
+                                  BVM.load(recorded["live"].out_dir / "map.h5").state)
+    assert [d.gaze for d in plain.diagnostics] == [d.gaze for d in recorded["live"].diagnostics]
+
+
+def test_bag_holds_what_the_run_sensed(recorded: dict) -> None:
+    s = read_bag(recorded["bag"], recorded["topics"])
+    cfg, live = recorded["cfg"], recorded["live"]
+    n_vision = sum(dict(d.n_readings)["vision"] for d in live.diagnostics)
+    assert s.stereo is not None and s.stereo.t.size == n_vision
+    assert s.stereo.left[0].shape == (48, 64, 3)
+    last_step_s = (len(live.diagnostics) - 1) / cfg.rate_hz
+    assert s.imu is not None and s.imu.t.size == int(round(last_step_s * 100)) + 1  # 100 Hz from t = 0
+    assert s.audio is not None and s.audio.present.all()
+    # the ear stream covers the run up to its last step
+    assert s.audio.samples.shape[1] == int(round(last_step_s * s.audio.fs_hz))
+    assert s.commands is not None and s.commands.t.size == sum(d.gaze_source != "none" for d in live.diagnostics)
+    rc = s.run_config
+    assert rc is not None and rc["experiment"]["grid"] == cfg.grid.to_dict()
+    assert s.stereo.camera.baseline_m == pytest.approx(rc["sim"]["camera"]["baseline_m"])
+
+
+def test_independent_writer_replays_the_same(recorded: dict, tmp_path: Path) -> None:
+    """The bag re-encoded by mcap-ros2-support (not rosbags) replays to the same map and gaze."""
+    other = tmp_path / "other.mcap"
+    assert transcode_with_mcap_ros2(recorded["bag"], other) > 100
+    rep = replay_bag(other, recorded["topics"], tmp_path / "rep", figures=False)
+    live = recorded["live"]
+    _same_run(live, rep, live.out_dir / "map.h5", rep.out_dir / "map.h5")
+
+
+def test_our_bag_decodes_with_mcap_ros2(recorded: dict) -> None:
+    """The reverse direction: mcap-ros2-support's own decoder reads our messages with the same values."""
+    from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
+
+    s = read_bag(recorded["bag"], recorded["topics"])
+    seen = set()
+    with recorded["bag"].open("rb") as fh:
+        for schema, channel, message, ros in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            if channel.topic == "/stereo/left/image_raw" and "image" not in seen:
+                img = np.frombuffer(ros.data, np.uint8).reshape(ros.height, ros.width, 3)
+                np.testing.assert_array_equal(img, s.stereo.left[0])
+                seen.add("image")
+            elif channel.topic == "/joint_states" and "joints" not in seen:
+                assert list(ros.name) == ["pan", "tilt"]
+                assert ros.position[0] == s.joints.pan[0]
+                seen.add("joints")
+            elif channel.topic == "/audio/audio_info":
+                assert (ros.channels, ros.sample_rate, ros.sample_format) == (2, s.audio.fs_hz, "F64LE")
+                seen.add("info")
+    assert seen == {"image", "joints", "info"}
+
+
+def test_rosbag2_folder_recording_replays(tmp_path: Path) -> None:
+    """``--record DIR`` (no .mcap suffix): a rosbag2 folder (metadata.yaml + MCAP storage) by rosbags."""
+    cfg = small_config(1.5, seed=3, modality="vision")
+    live = record_sim(tmp_path / "live", tmp_path / "bagdir", cfg)
+    assert (tmp_path / "bagdir" / "metadata.yaml").is_file()
+    rep = replay_bag(tmp_path / "bagdir", load_topics(default_topics_path()), tmp_path / "rep", figures=False)
+    _same_run(live, rep, live.out_dir / "map.h5", rep.out_dir / "map.h5")
+
+
+# ------------------------------------------------------------------ another robot's bag
+#: REP 103 IMU frame (x forward, y left, z up) into bvm's head frame (X right, Y down, Z forward).
+R_HEAD_IMU_REP103 = ((0.0, -1.0, 0.0), (0.0, 0.0, -1.0), (1.0, 0.0, 0.0))
+
+
+def _foreign(topic: str, msgtype: str, msg: dict) -> list[tuple[str, str, dict]]:
+    """The simulator's messages as a different head publishes them."""
+    R = np.array(R_HEAD_IMU_REP103)
+    if msgtype == MSG["joint_state"]:
+        pan, tilt = msg["position"][:2]
+        msg = dict(msg, name=["neck_roll", "head_tilt_joint", "head_pan_joint"], position=[0.3, tilt, -pan],
+                   velocity=[])
+        return [({"/joint_states": "/head/joint_states", "/head/command": "/head/goal"}[topic], msgtype, msg)]
+    if msgtype == MSG["image"]:
+        img = np.frombuffer(msg["data"], np.uint8).reshape(msg["height"], msg["width"], 3)
+        msg = dict(msg, encoding="bgr8", data=np.ascontiguousarray(img[:, :, ::-1]).tobytes())
+        return [(topic.replace("/stereo/", "/cam/"), msgtype, msg)]
+    if msgtype == MSG["camera_info"]:
+        return [(topic.replace("/stereo/", "/cam/"), msgtype, msg)]
+    if msgtype == MSG["imu"]:
+        for key in ("angular_velocity", "linear_acceleration"):
+            v = np.array([msg[key][c] for c in "xyz"])
+            x, y, z = R.T @ v  # into the IMU's own frame
+            msg = dict(msg, **{key: {"x": x, "y": y, "z": z}})
+        return [("/imu/raw", msgtype, msg)]
+    if msgtype == MSG["audio"]:
+        x = np.frombuffer(msg["audio"]["data"], "<f8").reshape(-1, 2)
+        four = np.column_stack([np.full(len(x), 0.01), x[:, 1], np.zeros(len(x)), x[:, 0]])
+        return [("/mic/audio", msgtype, dict(msg, audio={"data": four.astype("<f8").tobytes()}))]
+    if msgtype == MSG["audio_info"]:
+        return [("/mic/info", msgtype, dict(msg, channels=4))]
+    return [(topic, msgtype, msg)]
+
+
+def test_another_heads_bag_replays_through_its_topics_file(recorded: dict, tmp_path: Path) -> None:
+    bag = tmp_path / "foreign.mcap"
+    transcode_with_mcap_ros2(recorded["bag"], bag, rewrite=_foreign)
+    text = f"""
+name = "another head"
+[head]
+joint_states = "/head/joint_states"
+pan_joint = "head_pan_joint"
+tilt_joint = "head_tilt_joint"
+pan_sign = -1.0
+command = "/head/goal"
+[stereo]
+left_image = "/cam/left/image_raw"
+right_image = "/cam/right/image_raw"
+left_info = "/cam/left/camera_info"
+right_info = "/cam/right/camera_info"
+[audio]
+topic = "/mic/audio"
+info = "/mic/info"
+left_channel = 3
+right_channel = 1
+[imu]
+topic = "/imu/raw"
+R_head_imu = {[list(r) for r in R_HEAD_IMU_REP103]}
+"""
+    path = tmp_path / "other_head.toml"
+    path.write_text(text)
+    topics = load_topics(path)
+    rep = replay_bag(bag, topics, tmp_path / "rep", figures=False)
+    live = recorded["live"]
+    a, b = BVM.load(live.out_dir / "map.h5").state, BVM.load(rep.out_dir / "map.h5").state
+    np.testing.assert_allclose(b, a, rtol=0, atol=1e-5)
+    assert [d.gaze_source for d in rep.diagnostics] == [d.gaze_source for d in live.diagnostics]
+    np.testing.assert_allclose([d.gaze for d in rep.diagnostics], [d.gaze for d in live.diagnostics], atol=1e-9)
+    assert rep.metrics["gaze"]["agreement"] == 1.0
+    # with the simulator's topics file the same bag is refused, naming the missing topic
+    with pytest.raises(ValueError, match="/joint_states"):
+        replay_bag(bag, recorded["topics"], tmp_path / "rep2", figures=False)
+
+
+def test_a_bag_without_run_config_replays_with_defaults(recorded: dict, tmp_path: Path) -> None:
+    """Another robot's bag carries no bvm config: the defaults (paper grid) and the topics file's head."""
+    bag = tmp_path / "plain.mcap"
+    transcode_with_mcap_ros2(recorded["bag"], bag,
+                             rewrite=lambda t, mt, m: [] if t == "/bvm/run_config" else [(t, mt, m)])
+    rep = replay_bag(bag, recorded["topics"], tmp_path / "rep", config=ReplayConfig(duration_s=1.0, modality="vision"),
+                     figures=False)
+    assert rep.metrics["steps"] == 10
+    saved = BVM.load(rep.out_dir / "map.h5")
+    assert saved.spec.shape == (10, 360, 90)
+    assert np.abs(saved.occupancy - 0.5).max() > 0.2
+    cfg = json.loads((rep.out_dir / "config.json").read_text())
+    assert cfg["recorded_run"] is False and cfg["exploration"]["pan_range_deg"] == [-160.0, 160.0]
+
+
+def test_out_of_order_logging_is_sorted_by_header_stamps(recorded: dict, tmp_path: Path) -> None:
+    """Messages logged out of order (late IMU and joint messages) replay as if in order."""
+    pending: list = []
+
+    def late(topic: str, msgtype: str, msg: dict) -> list:
+        if topic in ("/imu/data", "/joint_states"):
+            pending.append((topic, msgtype, msg))
+            return []
+        if topic == "/ground_truth/tf":  # once per step: the step's IMU and joint messages, newest first
+            out = pending[::-1] + [(topic, msgtype, msg)]
+            pending.clear()
+            return out
+        return [(topic, msgtype, msg)]
+
+    bag = tmp_path / "late.mcap"
+    transcode_with_mcap_ros2(recorded["bag"], bag, rewrite=late)
+    rep = replay_bag(bag, recorded["topics"], tmp_path / "rep", figures=False)
+    live = recorded["live"]
+    a, b = BVM.load(live.out_dir / "map.h5").state, BVM.load(rep.out_dir / "map.h5").state
+    np.testing.assert_allclose(b, a, rtol=0, atol=STATE_ATOL)
