@@ -38,6 +38,8 @@ EXPORT_FORMATS = ("ply", "pcd", "bt")
 FRAMES = ("ros", "bvm")
 #: OctoMap voxel edge, metres (about the paper grid's azimuth step at 2.5 m).
 DEFAULT_VOXEL_M = 0.05
+#: Lattice steps per voxel edge when filling a cell with voxels (cell_voxels).
+LATTICE_STEPS_PER_VOXEL = 4
 #: {E} (X right, Y down, Z forward) -> REP 103 (x forward, y left, z up): x = Z, y = -X, z = -Y.
 _R_ROS_BVM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
@@ -71,9 +73,11 @@ def cell_voxels(spec: GridSpec, occupancy: ArrayLike, *, threshold: float, resol
                 frame: str = "ros") -> NDArray[np.int64]:
     """Integer voxel indices ``floor(p / resolution_m)`` (unique, (m, 3)) covering the occupied cells.
 
-    Each occupied cell is sampled on a lattice of ``n_rho x n_theta x n_phi`` points at the centres of
-    equal sub-cells, with sub-cell edges at most ``resolution_m / 2`` (arcs at the cell's far
-    distance), so every voxel that a cell overlaps by more than a sliver is marked.
+    Each occupied cell is sampled at the centres of equal sub-cells with edges of at most
+    ``resolution_m / LATTICE_STEPS_PER_VOXEL`` (arcs at the cell's far distance): a voxel is marked
+    when it holds a lattice point, so only voxels that overlap the cell by a sliver thinner than half a
+    step are left out (99.9 % of a cell's volume is covered, ``tests/test_export.py``), and every
+    marked voxel holds part of the cell.
     """
     if not (math.isfinite(resolution_m) and resolution_m > 0):
         raise ValueError(f"resolution_m must be a length > 0 metres, got {resolution_m}")
@@ -82,13 +86,13 @@ def cell_voxels(spec: GridSpec, occupancy: ArrayLike, *, threshold: float, resol
     if idx.size == 0:
         return np.zeros((0, 3), dtype=np.int64)
     r, th, ph = spec.rho_edges, spec.theta_edges, spec.phi_edges
-    half = 0.5 * resolution_m
+    step = resolution_m / LATTICE_STEPS_PER_VOXEL
     out = []
     for i in np.unique(idx[:, 0]):
         cells = idx[idx[:, 0] == i]
-        n_r = max(1, math.ceil((r[i + 1] - r[i]) / half))
-        n_t = max(1, math.ceil(r[i + 1] * spec.d_theta / half))
-        n_p = max(1, math.ceil(r[i + 1] * spec.d_phi / half))
+        n_r = max(1, math.ceil((r[i + 1] - r[i]) / step))
+        n_t = max(1, math.ceil(r[i + 1] * spec.d_theta / step))
+        n_p = max(1, math.ceil(r[i + 1] * spec.d_phi / step))
         fr, ft, fp = ((np.arange(n) + 0.5) / n for n in (n_r, n_t, n_p))
         rho = r[i] + (r[i + 1] - r[i]) * fr
         # (cells, n_r, n_t, n_p) samples in spherical coordinates, then {E} (grid.py's convention)
