@@ -229,3 +229,24 @@ def test_out_of_order_logging_is_sorted_by_header_stamps(recorded: dict, tmp_pat
     live = recorded["live"]
     a, b = BVM.load(live.out_dir / "map.h5").state, BVM.load(rep.out_dir / "map.h5").state
     np.testing.assert_allclose(b, a, rtol=0, atol=STATE_ATOL)
+
+
+def test_sigterm_keeps_what_was_computed(recorded: dict, tmp_path: Path) -> None:
+    """SIGTERM during a replay: the loop stops after its step and the results so far are written."""
+    import os
+    import signal
+
+    def progress(done: int, total: int) -> None:
+        if done == 7:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    rep = replay_bag(recorded["bag"], recorded["topics"], tmp_path / "rep", figures=False, progress=progress)
+    assert rep.interrupted_by == "SIGTERM" and rep.exit_code == 143
+    m = json.loads((tmp_path / "rep" / "metrics.json").read_text())
+    assert m["steps"] == 7 and m["interrupted_by"] == "SIGTERM"
+    assert len((tmp_path / "rep" / "gaze.csv").read_text().splitlines()) == 8
+    # the map after 7 steps is the live map after 7 steps: replaying the first 0.7 s gives the same
+    short = replay_bag(recorded["bag"], recorded["topics"], tmp_path / "short", figures=False,
+                       config=ReplayConfig(duration_s=0.7))
+    np.testing.assert_array_equal(BVM.load(tmp_path / "rep" / "map.h5").state,
+                                  BVM.load(short.out_dir / "map.h5").state)

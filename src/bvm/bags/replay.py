@@ -18,8 +18,9 @@ modality, duration, rate and egomotion either way. The output folder::
       snapshots.npz, fig11_replay.png, fig12_replay.png, panorama_replay.png
       (map bag)        with ``map_bag``: the map as ``sensor_msgs/PointCloud2`` + the gaze decisions
 
-On Ctrl-C the loop stops after its step; everything computed so far is written
-(``"interrupted": true``).
+On Ctrl-C (SIGINT) or SIGTERM the loop stops after its step; everything computed so far is written
+(``"interrupted_by"`` says which signal), every file atomically, as ``bvm run`` does
+(:mod:`bvm.experiment.interrupts`, :mod:`bvm.persistence`).
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import csv
 import json
 import math
 import os
+import signal
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -51,14 +53,20 @@ from bvm.bags.topics import TopicsConfig
 from bvm.experiment.adapters import FrontEndTimes
 from bvm.experiment.config import MODALITY_SETS, ExperimentConfig
 from bvm.experiment.metrics import OCCUPIED_THRESHOLD
+from bvm.experiment.interrupts import SignalGuard
 from bvm.experiment.runner import _write_diagnostics, prepare_output_dir
 from bvm.exploration import ExplorationConfig
 from bvm.filter import FilterConfig
 from bvm.grid import GridSpec
 from bvm.loop import LoopConfig, PerceptionLoop, StepDiagnostics, VestibularEgomotion
 from bvm.map import BVM
+from bvm.persistence import atomic_file, write_text_atomic
 
-__all__ = ["ReplayConfig", "ReplayResult", "replay_bag", "GAZE_MATCH_RAD"]
+__all__ = ["ReplayConfig", "ReplayResult", "replay_bag", "GAZE_MATCH_RAD", "REPLAY_RESULTS"]
+
+#: The files a replay writes (glob patterns); ``overwrite`` removes these, nothing else.
+REPLAY_RESULTS = ("config.json", "diagnostics.csv", "gaze.csv", "metrics.json", "map.h5", "snapshots.npz",
+                  "fig11_replay.png", "fig12_replay.png", "panorama_replay.png")
 
 #: A replayed gaze command equals a recorded one when both angles agree within this (radians).
 GAZE_MATCH_RAD = 1e-6
@@ -122,7 +130,16 @@ class ReplayResult:
     metrics: dict[str, Any]
     diagnostics: tuple[StepDiagnostics, ...]
     commands: tuple[tuple[float, float, float], ...]
-    interrupted: bool
+    interrupted_by: str | None = None
+
+    @property
+    def interrupted(self) -> bool:
+        return self.interrupted_by is not None
+
+    @property
+    def exit_code(self) -> int:
+        """0, or ``128 + signal`` (130 SIGINT, 143 SIGTERM) when interrupted."""
+        return 0 if self.interrupted_by is None else 128 + int(signal.Signals[self.interrupted_by])
 
 
 def _experiment(streams: BagStreams) -> ExperimentConfig | None:
@@ -231,28 +248,45 @@ def replay_bag(
 ) -> ReplayResult:
     """Replay ``bag`` with ``topics`` and write ``out_dir`` (module doc); ``progress(done, total)`` per step."""
     cfg = ReplayConfig() if config is None else config
-    out = prepare_output_dir(out_dir, overwrite=overwrite)
-    exp_probe = None
-    # Which sensors are needed decides what is read (and what a bag must have).
-    streams_all = read_bag(bag, topics, vision=False, audition=False, inertial=False)
-    exp_probe = _experiment(streams_all)
-    modalities = _modalities(cfg, exp_probe, topics)
+    # Which sensors are needed decides what is read (and what a bag must have): the recording's
+    # own settings first.
+    exp = _experiment(read_bag(bag, topics, vision=False, audition=False, inertial=False))
+    modalities = _modalities(cfg, exp, topics)
     egomotion_on = (cfg.egomotion if cfg.egomotion is not None
-                    else (exp_probe.egomotion if exp_probe is not None else topics.imu is not None))
+                    else (exp.egomotion if exp is not None else topics.imu is not None))
     streams = read_bag(bag, topics, vision="vision" in modalities, audition="audition" in modalities,
                        inertial=egomotion_on)
-    times = FrontEndTimes()
-    loop, head, configs, n_steps, (vision_src, audio_src) = _build(streams, topics, cfg, modalities, egomotion_on,
-                                                                  times)
-    (out / "config.json").write_text(json.dumps(configs, indent=2, default=str))
+    guard = SignalGuard()
+    with guard:
+        output = prepare_output_dir(out_dir, overwrite=overwrite, results=REPLAY_RESULTS)
+        try:
+            times = FrontEndTimes()
+            loop, head, configs, n_steps, sources = _build(streams, topics, cfg, modalities, egomotion_on, times)
+            write_text_atomic(output.path / "config.json", json.dumps(configs, indent=2, default=str))
+            from bvm.warmup import compile_kernels
+
+            compile_kernels()  # before the clock starts: the speed excludes compilation
+        except BaseException:
+            output.discard()
+            raise
+        return _run_and_save(output.path, streams, topics, cfg, loop, head, n_steps, sources, times, modalities,
+                             egomotion_on, map_bag, overwrite, progress, figures, guard)
+
+
+def _run_and_save(out: Path, streams: BagStreams, topics: TopicsConfig, cfg: ReplayConfig, loop: PerceptionLoop,
+                  head: ReplayHead, n_steps: int, sources: Any, times: FrontEndTimes, modalities: tuple[str, ...],
+                  egomotion_on: bool, map_bag: str | os.PathLike[str] | None, overwrite: bool,
+                  progress: Callable[[int, int], None] | None, figures: bool, guard: SignalGuard) -> ReplayResult:
+    vision_src, audio_src = sources
     spec = loop.spec
-    pending = sorted(t for t in cfg.snapshot_times_s if t <= n_steps / loop.config.rate_hz + 1e-9)
+    rate = loop.config.rate_hz
+    pending = sorted(t for t in cfg.snapshot_times_s if t <= n_steps / rate + 1e-9)
     snapshots: list[tuple[float, np.ndarray, np.ndarray, tuple[float, float]]] = []
     clouds: list[tuple[float, np.ndarray]] = []
-    cloud_every = max(1, int(round(loop.config.rate_hz / cfg.map_bag_rate_hz)))
+    cloud_every = max(1, int(round(rate / cfg.map_bag_rate_hz)))
 
     def on_step(d: StepDiagnostics) -> None:
-        while pending and d.t + 0.5 / loop.config.rate_hz >= pending[0]:
+        while pending and d.t + 0.5 / rate >= pending[0]:
             pending.pop(0)
             snapshots.append((d.t, loop.map.occupancy.copy(), head.joints.R_EH(d.t), d.gaze))
         if map_bag is not None and d.step % cloud_every == 0:
@@ -261,43 +295,53 @@ def replay_bag(
             progress(d.step + 1, n_steps)
 
     wall0 = time.perf_counter()
-    result = loop.run(n_steps, progress=on_step)
+    try:
+        if progress is not None:
+            progress(0, n_steps)
+        result = loop.run(n_steps, progress=on_step)
+        interrupted = result.interrupted
+    except KeyboardInterrupt:  # in the progress display, before the first step
+        interrupted = True
     wall = time.perf_counter() - wall0
-    diags = result.diagnostics
-    if diags and (not snapshots or snapshots[-1][0] < diags[-1].t):
-        snapshots.append((diags[-1].t, loop.map.occupancy.copy(), head.joints.R_EH(diags[-1].t), diags[-1].gaze))
-    if map_bag is not None and diags:
-        clouds.append((diags[-1].t, loop.map.occupancy.copy()))
-
-    loop.map.save(out / "map.h5")
-    _write_diagnostics(out / "diagnostics.csv", diags)
-    np.savez_compressed(out / "snapshots.npz", t_s=np.array([s[0] for s in snapshots]),
-                        occupancy=np.stack([s[1] for s in snapshots]) if snapshots else np.zeros((0, *spec.shape)),
-                        R_EH=np.stack([s[2] for s in snapshots]) if snapshots else np.zeros((0, 3, 3)))
-    gaze = _gaze_log(diags, head, streams, cfg.gaze_lookahead_s)
-    _write_gaze_csv(out / "gaze.csv", gaze)
-    simulated = n_steps / loop.config.rate_hz if not result.interrupted else len(diags) / loop.config.rate_hz
-    metrics: dict[str, Any] = {
-        "bag": str(streams.path), "interrupted": result.interrupted, "steps": len(diags),
-        "replayed_s": len(diags) / loop.config.rate_hz, "requested_s": simulated,
-        "modalities": list(modalities), "egomotion": egomotion_on,
-        "wall_s": wall, "steps_per_s": len(diags) / wall if wall > 0 else None,
-        "real_time_factor": (len(diags) / loop.config.rate_hz) / wall if wall > 0 else None,
-        "front_end_mean_ms": times.mean_ms(),
-        "exploration_span_final": float(diags[-1].span) if diags else 0.0,
-        "vision_pairs_skipped": vision_src.n_skipped if vision_src is not None else 0,
-        "audio_blocks_suppressed_during_gaze_shifts": audio_src.n_suppressed if audio_src is not None else 0,
-        "audio_blocks_with_gaps": audio_src.n_gaps if audio_src is not None else 0,
-        "stereo_frames_unpaired": streams.stereo.n_unpaired if streams.stereo is not None else 0,
-        "gaze": _gaze_summary(gaze, has_commands=streams.commands is not None),
-    }
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    if map_bag is not None:
-        _write_map_bag(map_bag, spec, clouds, diags, topics, overwrite=overwrite)
-    if figures and diags:
-        _figures(out, spec, snapshots, diags)
+    if interrupted and guard.signum is None:
+        guard.signum = int(signal.SIGINT)
+    interrupted_by = guard.signal_name if interrupted else None
+    with guard.deferred():
+        diags = tuple(loop.diagnostics)
+        if diags and (not snapshots or snapshots[-1][0] < diags[-1].t):
+            snapshots.append((diags[-1].t, loop.map.occupancy.copy(), head.joints.R_EH(diags[-1].t), diags[-1].gaze))
+        if map_bag is not None and diags:
+            clouds.append((diags[-1].t, loop.map.occupancy.copy()))
+        loop.map.save(out / "map.h5")
+        _write_diagnostics(out / "diagnostics.csv", diags)
+        with atomic_file(out / "snapshots.npz") as fh:
+            np.savez_compressed(
+                fh, t_s=np.array([s[0] for s in snapshots]),
+                occupancy=np.stack([s[1] for s in snapshots]) if snapshots else np.zeros((0, *spec.shape)),
+                R_EH=np.stack([s[2] for s in snapshots]) if snapshots else np.zeros((0, 3, 3)))
+        gaze = _gaze_log(diags, head, streams, cfg.gaze_lookahead_s)
+        _write_gaze_csv(out / "gaze.csv", gaze)
+        metrics: dict[str, Any] = {
+            "bag": str(streams.path), "interrupted": interrupted, "interrupted_by": interrupted_by,
+            "steps": len(diags), "steps_requested": n_steps, "replayed_s": len(diags) / rate,
+            "modalities": list(modalities), "egomotion": egomotion_on,
+            "wall_s": wall, "steps_per_s": len(diags) / wall if wall > 0 else None,
+            "real_time_factor": (len(diags) / rate) / wall if wall > 0 else None,
+            "front_end_mean_ms": times.mean_ms(),
+            "exploration_span_final": float(diags[-1].span) if diags else 0.0,
+            "vision_pairs_skipped": vision_src.n_skipped if vision_src is not None else 0,
+            "audio_blocks_suppressed_during_gaze_shifts": audio_src.n_suppressed if audio_src is not None else 0,
+            "audio_blocks_with_gaps": audio_src.n_gaps if audio_src is not None else 0,
+            "stereo_frames_unpaired": streams.stereo.n_unpaired if streams.stereo is not None else 0,
+            "gaze": _gaze_summary(gaze, has_commands=streams.commands is not None),
+        }
+        write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
+        if map_bag is not None:
+            _write_map_bag(map_bag, spec, clouds, diags, topics, overwrite=overwrite)
+        if figures and diags:
+            _figures(out, spec, snapshots, diags)
     return ReplayResult(out_dir=out, metrics=metrics, diagnostics=diags, commands=tuple(head.commands),
-                        interrupted=result.interrupted)
+                        interrupted_by=interrupted_by)
 
 
 # ------------------------------------------------------------------ gaze log
@@ -362,7 +406,7 @@ def _write_gaze_csv(path: Path, rows: list[dict[str, Any]]) -> None:
     def deg(x: tuple[float, float] | None, i: int) -> str:
         return "" if x is None else f"{math.degrees(x[i]):.4f}"
 
-    with path.open("w", newline="") as fh:
+    with atomic_file(path, "w") as fh:
         w = csv.writer(fh)
         w.writerow(["step", "t_s", "gaze_pan_deg", "gaze_tilt_deg", "gaze_source", "command_pan_deg",
                     "command_tilt_deg", "recorded_command_pan_deg", "recorded_command_tilt_deg", "head_pan_deg",
@@ -398,8 +442,11 @@ def _figures(out: Path, spec: GridSpec, snapshots: list[Any], diags: tuple[StepD
     from bvm.viz import MapSnapshot, diagnostics_to_columns, plot_exploration_metrics, plot_map_sequence, plot_panorama
 
     snaps = [MapSnapshot(t_s=t, occupancy=occ, R_EH=R, gaze=g) for t, occ, R, g in snapshots]
-    plot_map_sequence(spec, snaps, threshold=OCCUPIED_THRESHOLD, view=FIG11_VIEW, config=FIG11_STYLE,
-                      out=str(out / "fig11_replay.png"))
-    plot_panorama(spec, snaps[-1].occupancy, out=str(out / "panorama_replay.png"))
-    plot_exploration_metrics({"replay": diagnostics_to_columns([d.to_dict() for d in diags])}, columns=FIG12_COLUMNS,
-                             out=str(out / "fig12_replay.png"))
+    figs = {"fig11_replay.png": plot_map_sequence(spec, snaps, threshold=OCCUPIED_THRESHOLD, view=FIG11_VIEW,
+                                                  config=FIG11_STYLE),
+            "panorama_replay.png": plot_panorama(spec, snaps[-1].occupancy),
+            "fig12_replay.png": plot_exploration_metrics(
+                {"replay": diagnostics_to_columns([d.to_dict() for d in diags])}, columns=FIG12_COLUMNS)}
+    for name, fig in figs.items():
+        with atomic_file(out / name) as fh:
+            fig.savefig(fh, format="png")

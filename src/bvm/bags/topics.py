@@ -228,14 +228,16 @@ class TopicsConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "TopicsConfig":
-        kw = checked_kwargs(cls, d)
-        sections = {"head": HeadTopics, "stereo": StereoTopics, "audio": AudioTopics, "imu": ImuTopics}
-        for key, sub in sections.items():
-            if kw.get(key) is not None:
-                if not isinstance(kw[key], dict):
-                    raise ValueError(f"[{key}] must be a table of keys, got {kw[key]!r}")
-                kw[key] = sub(**checked_kwargs(sub, kw[key], tuples=("pan_limits_deg", "tilt_limits_deg")))
-        return cls(**kw)
+        """Read a topics table; each section through the checked reader (unknown keys are named)."""
+        rest = dict(d)
+        sections: dict[str, Any] = {}
+        for key, sub in (("head", HeadTopics), ("stereo", StereoTopics), ("audio", AudioTopics), ("imu", ImuTopics)):
+            if rest.get(key) is not None:
+                table = rest.pop(key)
+                if not isinstance(table, dict):
+                    raise ValueError(f"[{key}] must be a table of keys, got {table!r}")
+                sections[key] = sub(**checked_kwargs(sub, table))
+        return cls(**checked_kwargs(cls, rest), **sections)
 
 
 def load_topics(path: str | Path) -> TopicsConfig:

@@ -44,7 +44,8 @@ def run(args: argparse.Namespace) -> int:
                      progress=progress)
     m = res.metrics
     if res.interrupted:
-        print(f"interrupted after {m['steps']} steps; what was computed is saved in {res.out_dir}", file=sys.stderr)
+        print(f"interrupted ({res.interrupted_by}) after {m['steps']} steps; what was computed is saved in "
+              f"{res.out_dir}", file=sys.stderr)
     print(f"results: {res.out_dir.resolve()}")
     print(f"  replayed {m['replayed_s']:.1f} s of the bag in {m['wall_s']:.1f} s "
           f"({m['real_time_factor']:.2f} x real time)")
@@ -52,4 +53,4 @@ def run(args: argparse.Namespace) -> int:
     if "agreement" in g:
         print(f"  gaze decisions agreeing with the recorded commands: {g['steps_agreeing_with_recorded_commands']}"
               f" of {g['steps']} steps")
-    return 130 if res.interrupted else 0
+    return res.exit_code

@@ -1,7 +1,7 @@
 """Vestibular sensing: the head's rotation from a gyroscope and an accelerometer (paper Fig. 7).
 
 The Bayesian model of Laurens & Droulez (2007) adapted to inertial sensors and written in
-continuous time (SPEC.md section 6; :mod:`~bvm.vestibular.model` lists the departures): state
+continuous time (docs/conventions.md section 6; :mod:`~bvm.vestibular.model` lists the departures): state
 (orientation Theta, angular velocity Omega, velocity V) with an Ornstein-Uhlenbeck prior on
 Omega and a zero-mean prior on V; the gyro measures Omega (+ bias + noise), the accelerometer
 the specific force ``dV/dt - G(Theta)`` (+g upward at rest). Inference by an error-state Kalman

@@ -1,7 +1,7 @@
 """The vestibular model in continuous time: the pieces shared by the Gaussian filter and the
 particle filter.
 
-State (SPEC.md section 6, paper Fig. 7, after Laurens & Droulez 2007):
+State (docs/conventions.md section 6, paper Fig. 7, after Laurens & Droulez 2007):
 
 - ``Theta``: orientation of the IMU in the world, a body-to-world unit quaternion. The world
   frame is gravity aligned with ``+z`` up; its heading is the heading at the first sample.

@@ -34,6 +34,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from bvm._config_io import checked_kwargs
 from bvm.vision.confidence import CORRECT_THRESHOLD_PX, ConfidenceCalibration, local_consistency
 
 __all__ = ["MatcherConfig", "StereoMatcher", "MATCHER_MODES", "CONFIDENCE_KNOTS", "fit_confidence_calibration"]
@@ -145,10 +146,8 @@ class MatcherConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "MatcherConfig":
-        d = dict(d)
-        if "confidence_probability" in d:
-            d["confidence_probability"] = tuple(d["confidence_probability"])  # type: ignore[arg-type]
-        return cls(**d)  # type: ignore[arg-type]
+        """Inverse of :meth:`to_dict`; unknown keys and wrong types are named (``bvm._config_io``)."""
+        return cls(**checked_kwargs(cls, d))
 
 
 def _check_images(left: NDArray, right: NDArray, min_width: int) -> None:

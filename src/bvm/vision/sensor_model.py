@@ -1,4 +1,4 @@
-"""The occlusion-aware vision sensor model (paper eq. 10, Yguel et al.; SPEC.md section 4).
+"""The occlusion-aware vision sensor model (paper eq. 10, Yguel et al.; docs/conventions.md section 4).
 
 Pure functional core:
 
@@ -33,6 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
+from bvm._config_io import checked_kwargs
 from bvm.grid import GridSpec
 from bvm.vision.camera import StereoCamera
 from bvm.vision.cyclopean import ColumnWorkspace, check_rotation, column_measurements
@@ -91,10 +92,8 @@ class VisionConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "VisionConfig":
-        d = dict(d)
-        matcher = d.pop("matcher", None)
-        m = MatcherConfig() if matcher is None else MatcherConfig.from_dict(matcher)  # type: ignore[arg-type]
-        return cls(matcher=m, **d)  # type: ignore[arg-type]
+        """Inverse of :meth:`to_dict` (``matcher`` a nested table); unknown keys and wrong types are named."""
+        return cls(**checked_kwargs(cls, d))
 
 
 def _check_model_params(sigma_min_m: float, prior_occupancy: float, outlier_floor: float,
@@ -148,7 +147,7 @@ def occlusion_likelihood(P: NDArray[np.floating], *, prior_occupancy: float | ND
                          ) -> NDArray[np.float64]:
     """Per-cell likelihoods ``(2, m, n)`` of ``m`` rays from their ``(m, n + 1)`` ``P_k(Z)``.
 
-    SPEC.md section 4 (Yguel et al.), cells ``c = 1..n``, ``u`` the prior occupancy::
+    docs/conventions.md section 4 (Yguel et al.), cells ``c = 1..n``, ``u`` the prior occupancy::
 
         P(Z | O_c = 1) = sum_{k<c} u (1-u)^(k-1) P_k + (1-u)^(c-1) P_c
         P(Z | O_c = 0) = sum_{k<c} u (1-u)^(k-1) P_k + sum_{k>c} u (1-u)^(k-2) P_k
@@ -204,7 +203,7 @@ def _ray_priors(occupancy: NDArray[np.floating], rho_hat_m: NDArray[np.floating]
 
 
 class VisionSensorModel:
-    """Disparity + confidence -> per-cell likelihood ``(2, *spec.shape)`` (SPEC.md section 4).
+    """Disparity + confidence -> per-cell likelihood ``(2, *spec.shape)`` (docs/conventions.md section 4).
 
     Parameters
     ----------
