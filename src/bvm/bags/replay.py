@@ -294,7 +294,7 @@ def _run_and_save(out: Path, streams: BagStreams, topics: TopicsConfig, cfg: Rep
         if progress is not None:
             progress(d.step + 1, n_steps)
 
-    wall0 = time.perf_counter()
+    wall0, cpu0 = time.perf_counter(), time.process_time()
     try:
         if progress is not None:
             progress(0, n_steps)
@@ -302,7 +302,7 @@ def _run_and_save(out: Path, streams: BagStreams, topics: TopicsConfig, cfg: Rep
         interrupted = result.interrupted
     except KeyboardInterrupt:  # in the progress display, before the first step
         interrupted = True
-    wall = time.perf_counter() - wall0
+    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     if interrupted and guard.signum is None:
         guard.signum = int(signal.SIGINT)
     interrupted_by = guard.signal_name if interrupted else None
@@ -327,6 +327,8 @@ def _run_and_save(out: Path, streams: BagStreams, topics: TopicsConfig, cfg: Rep
             "modalities": list(modalities), "egomotion": egomotion_on,
             "wall_s": wall, "steps_per_s": len(diags) / wall if wall > 0 else None,
             "real_time_factor": (len(diags) / rate) / wall if wall > 0 else None,
+            # CPU seconds of this process (all threads): on a shared machine, what the replay itself cost
+            "cpu_s": cpu,
             "front_end_mean_ms": times.mean_ms(),
             "exploration_span_final": float(diags[-1].span) if diags else 0.0,
             "vision_pairs_skipped": vision_src.n_skipped if vision_src is not None else 0,
