@@ -250,3 +250,31 @@ def test_sigterm_keeps_what_was_computed(recorded: dict, tmp_path: Path) -> None
                        config=ReplayConfig(duration_s=0.7))
     np.testing.assert_array_equal(BVM.load(tmp_path / "rep" / "map.h5").state,
                                   BVM.load(short.out_dir / "map.h5").state)
+
+
+def test_map_bag_holds_the_map_as_point_clouds(recorded: dict, tmp_path: Path) -> None:
+    """``--map-bag``: the map as sensor_msgs/PointCloud2 (1 Hz and the final map) and the gaze decisions."""
+    from rosbags.highlevel import AnyReader
+
+    from bvm.bags.messages import typestore
+    from bvm.experiment.metrics import OCCUPIED_THRESHOLD
+    from bvm.export import occupied_points
+
+    rep = replay_bag(recorded["bag"], recorded["topics"], tmp_path / "rep", figures=False,
+                     map_bag=tmp_path / "map.mcap")
+    clouds, gaze = [], []
+    with AnyReader([tmp_path / "map.mcap"], default_typestore=typestore()) as r:
+        for conn, _, raw in r.messages():
+            msg = r.deserialize(raw, conn.msgtype)
+            if conn.topic != "/tf_static":
+                (clouds if conn.topic == "/bvm/map" else gaze).append(msg)
+    assert len(clouds) == 3 and len(gaze) == len(rep.diagnostics)  # steps 0 and 10, and the last (19)
+    last = clouds[-1]
+    rec = np.frombuffer(np.asarray(last.data).tobytes(),
+                        dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("occupancy", "<f4")])
+    pts, p = occupied_points(BVM.load(rep.out_dir / "map.h5").spec, BVM.load(rep.out_dir / "map.h5").occupancy,
+                             threshold=OCCUPIED_THRESHOLD, frame="bvm")
+    assert last.header.frame_id == "bvm_base" and rec.size == len(pts) > 0
+    np.testing.assert_array_equal(np.column_stack([rec["x"], rec["y"], rec["z"]]), pts)
+    np.testing.assert_array_equal(rec["occupancy"], p)
+    assert [tuple(g.position) for g in gaze] == [d.gaze for d in rep.diagnostics]

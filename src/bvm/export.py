@@ -9,7 +9,7 @@
   OctoMap plugin).
 
 Frames (``frame``): ``"ros"`` (default): REP 103, x forward, y left, z up, so z-up viewers show the
-map upright; ``"bvm"``: the map's own frame {E}, X right, Y down, Z forward (SPEC.md section 1).
+map upright; ``"bvm"``: the map's own frame {E}, X right, Y down, Z forward (docs/conventions.md section 1).
 Origin at the cyclopean point either way.
 
 >>> from bvm.grid import GridSpec
@@ -31,8 +31,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from bvm.grid import GridSpec
 
-__all__ = ["EXPORT_FORMATS", "FRAMES", "occupied_points", "cell_voxels", "write_ply", "write_pcd", "write_bt",
-           "export_map", "DEFAULT_VOXEL_M"]
+__all__ = ["EXPORT_FORMATS", "FRAMES", "R_ROS_BVM", "occupied_points", "cell_voxels", "write_ply", "write_pcd",
+           "write_bt", "export_map", "DEFAULT_VOXEL_M"]
 
 EXPORT_FORMATS = ("ply", "pcd", "bt")
 FRAMES = ("ros", "bvm")
@@ -41,7 +41,7 @@ DEFAULT_VOXEL_M = 0.05
 #: Lattice steps per voxel edge when filling a cell with voxels (cell_voxels).
 LATTICE_STEPS_PER_VOXEL = 4
 #: {E} (X right, Y down, Z forward) -> REP 103 (x forward, y left, z up): x = Z, y = -X, z = -Y.
-_R_ROS_BVM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+R_ROS_BVM = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 
 
 def _check(spec: GridSpec, occupancy: ArrayLike, threshold: float, frame: str) -> NDArray[np.float32]:
@@ -55,7 +55,7 @@ def _check(spec: GridSpec, occupancy: ArrayLike, threshold: float, frame: str) -
 
 
 def _to_frame(p_E: NDArray[np.float64], frame: str) -> NDArray[np.float64]:
-    return p_E @ _R_ROS_BVM.T if frame == "ros" else p_E
+    return p_E @ R_ROS_BVM.T if frame == "ros" else p_E
 
 
 def occupied_points(spec: GridSpec, occupancy: ArrayLike, *, threshold: float, frame: str = "ros"

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import json
 import os
+import time
 from typing import Any
 
 import numpy as np
@@ -60,14 +61,16 @@ class SimRecorder:
         self.writer = BagWriter(path, overwrite=overwrite)
         self._joints: dict[int, tuple[float, float, float, float]] = {}
         self._audio_next: int | None = None  # index of the next ear sample to write
-        self._fs = 0
+        self._fs = 0  # the ear signals' sample rate; 0 when the run does not listen
         self.n_messages = 0
+        #: Wall seconds spent recording (serialising and writing, the ear signals' copy): the overhead.
+        self.seconds = 0.0
 
     # ------------------------------------------------------------------ RunRecorder
     def wrap(self, sim: Any, configs: dict[str, Any], vision: Any, audition: Any, inertial: Any,
              head: Any) -> tuple[Any, Any, Any, Any]:
         tp = self.topics
-        self._fs = int(sim.fs_hz)
+        self._fs = int(sim.fs_hz) if audition is not None else 0
         self._write(tp.run_config, m.MSG["string"], m.string_msg(json.dumps(configs, default=str)), 0)
         cam = sim.stereo_camera
         half = 0.5 * cam.baseline_m
@@ -75,8 +78,9 @@ class SimRecorder:
                    (tp.head.head_frame, tp.stereo.right_frame, tp.R_head_camera, (half, 0.0, 0.0)),
                    (tp.head.head_frame, tp.imu.frame, tp.R_head_imu, (0.0, 0.0, 0.0))]
         self._write("/tf_static", m.MSG["tf"], m.tf_msg(statics, 0), 0)
-        self._write(tp.audio.info, m.MSG["audio_info"],
-                    m.audio_info_msg(channels=2, sample_rate_hz=self._fs, sample_format=AUDIO_SAMPLE_FORMAT), 0)
+        if self._fs:
+            self._write(tp.audio.info, m.MSG["audio_info"],
+                        m.audio_info_msg(channels=2, sample_rate_hz=self._fs, sample_format=AUDIO_SAMPLE_FORMAT), 0)
         return (None if vision is None else _Vision(self, vision, cam),
                 None if audition is None else _Audio(self, audition, sim),
                 None if inertial is None else _Inertial(self, inertial, sim),
@@ -96,18 +100,22 @@ class SimRecorder:
 
     def close(self, sim: Any) -> None:
         """Write the ear signals not yet written (up to the end of the run) and finish the bag."""
-        if self._audio_next is not None or self._fs:
+        if self._fs:
             self.audio_until(sim)
         self._flush_joints()
+        c0 = time.perf_counter()
         self.writer.close()
+        self.seconds += time.perf_counter() - c0
 
     def abort(self) -> None:
         self.writer.abort()
 
     # ------------------------------------------------------------------ helpers
     def _write(self, topic: str, msgtype: str, msg: Any, ns: int) -> None:
+        c0 = time.perf_counter()
         self.writer.write(topic, msgtype, msg, ns)
         self.n_messages += 1
+        self.seconds += time.perf_counter() - c0
 
     def joints(self, t_s: float, pan: float, tilt: float, pan_rate: float, tilt_rate: float, *,
                loop_pose: bool = False) -> None:
@@ -135,7 +143,9 @@ class SimRecorder:
         start = max(start, end - int(round(HISTORY_S * self._fs)))
         if end <= start:
             return
+        c0 = time.perf_counter()
         block = sim.ear_block((end - start) / self._fs)
+        self.seconds += time.perf_counter() - c0
         ns = m.seconds_to_ns(start / self._fs)
         a = self.topics.audio
         self._write(a.topic, m.MSG["audio"], m.audio_msg(block, ns, a.frame, sample_format=AUDIO_SAMPLE_FORMAT), ns)

@@ -423,15 +423,17 @@ def _write_gaze_csv(path: Path, rows: list[dict[str, Any]]) -> None:
 # ------------------------------------------------------------------ outputs
 def _write_map_bag(path: str | os.PathLike[str], spec: GridSpec, clouds: list[tuple[float, np.ndarray]],
                    diags: tuple[StepDiagnostics, ...], topics: TopicsConfig, *, overwrite: bool) -> None:
-    """The map as PointCloud2 (``/bvm/map``, occupied cells, base frame) and the gaze decisions
-    (``/bvm/gaze``, JointState) for Foxglove / RViz."""
+    """The map as PointCloud2 (``/bvm/map``: occupied cells in the base frame's bvm axes) and the gaze
+    decisions (``/bvm/gaze``, JointState) for Foxglove / RViz; ``/tf_static`` places the base frame
+    under a REP 103 ``base_link`` (x forward, z up), so the map shows upright there."""
     from bvm.bags.writer import BagWriter
-    from bvm.export import occupied_points
+    from bvm.export import R_ROS_BVM, occupied_points
 
     h = topics.head
     with BagWriter(path, overwrite=overwrite) as w:
+        w.write("/tf_static", m.MSG["tf"], m.tf_msg([("base_link", h.base_frame, R_ROS_BVM, None)], 0), 0)
         for t, occ in clouds:
-            pts, p = occupied_points(spec, occ, threshold=OCCUPIED_THRESHOLD)
+            pts, p = occupied_points(spec, occ, threshold=OCCUPIED_THRESHOLD, frame="bvm")
             ns = m.seconds_to_ns(t)
             w.write("/bvm/map", m.MSG["point_cloud"], m.point_cloud_msg(pts, p, ns, h.base_frame), ns)
         for d in diags:

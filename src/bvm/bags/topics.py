@@ -1,8 +1,8 @@
 """``TopicsConfig``: how a robot's bag maps onto bvm's sensors (the topics file, TOML).
 
 One section per sensor; a missing section means the bag has no such sensor (``[head]`` is required).
-Frames: bvm's head frame {H} is X right, Y down, Z forward (SPEC.md section 1, the camera convention),
-at pan = tilt = 0 aligned with the base (map) frame {E}. The mounting rotations say how a
+Frames: bvm's head frame {H} is X right, Y down, Z forward (docs/conventions.md section 1, the camera
+convention), at pan = tilt = 0 aligned with the base (map) frame {E}. The mounting rotations say how a
 sensor's frame sits in {H}: ``R_head_camera`` maps the left camera's optical frame (X right, Y down,
 Z forward, ROS's ``*_optical_frame``) into {H}; ``R_head_imu`` maps the IMU's frame (often REP 103: X
 forward, Y left, Z up) into {H}. Rotations are 3x3 row lists.
