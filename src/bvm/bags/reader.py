@@ -295,14 +295,14 @@ def _stereo(reader: Any, path: Path, topics: TopicsConfig, reorder: int, found: 
                    default=None)
         if best is None or abs(int(tr_arr[best]) - ts) > STEREO_PAIR_TOLERANCE_NS:
             continue
+        if t and ts == t[-1]:
+            continue  # one pair per stamp
         img_l = m.image_to_array(msg, topic=topic_l)
         img_r = m.image_to_array(mr[best], topic=topic_r)
         if img_l.shape[:2] != (camera.height_px, camera.width_px) or img_r.shape != img_l.shape:
             raise ValueError(f"bag {path}: {topic_l}/{topic_r} images of {img_l.shape[1]}x{img_l.shape[0]} and "
                              f"{img_r.shape[1]}x{img_r.shape[0]} px do not match CameraInfo's "
                              f"{camera.width_px}x{camera.height_px}")
-        if t and ts == t[-1]:
-            continue
         t.append(ts)
         left.append(img_l)
         right.append(img_r)

@@ -32,7 +32,8 @@ import os
 import signal
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+import bisect
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -117,8 +118,6 @@ class ReplayConfig:
         object.__setattr__(self, "snapshot_times_s", tuple(float(t) for t in self.snapshot_times_s))
 
     def to_dict(self) -> dict[str, Any]:
-        from dataclasses import asdict
-
         d = asdict(self)
         d["snapshot_times_s"] = list(self.snapshot_times_s)
         return d
@@ -195,7 +194,7 @@ def _build(streams: BagStreams, topics: TopicsConfig, cfg: ReplayConfig, modalit
         vis_model = VisionSensorModel.from_config(spec, cam, vis_cfg)
         vision_src = ReplayVisionSource(streams.stereo, StereoMatcher(config=matcher_cfg), joints, clock,
                                         rate_hz=exp.vision_rate_hz, R_head_camera=topics.R_head_camera, times=times)
-        configs.update(matcher=matcher_cfg.to_dict(), vision=vis_cfg.to_dict(), camera=cam.__dict__)
+        configs.update(matcher=matcher_cfg.to_dict(), vision=vis_cfg.to_dict(), camera=asdict(cam))
     audio_src = aud_model = None
     if "audition" in modalities:
         from bvm.audition import AuditionConfig, BinauralFrontEnd, BinauralSensorModel
@@ -350,30 +349,30 @@ def _run_and_save(out: Path, streams: BagStreams, topics: TopicsConfig, cfg: Rep
 def _gaze_log(diags: tuple[StepDiagnostics, ...], head: ReplayHead, streams: BagStreams,
               lookahead_s: float) -> list[dict[str, Any]]:
     """One row per step: the decision, the replay's command, the recorded command and head."""
-    sent = {round(t * 1e9): (p, q) for t, p, q in head.commands}
-    rec: dict[int, tuple[float, float]] = {}
-    if streams.commands is not None:
-        c = streams.commands
-        rec = {int(round(t * 1e9)): (float(p), float(q)) for t, p, q in zip(c.t, c.pan, c.tilt)}
+    sent = _Stamps([(t, (p, q)) for t, p, q in head.commands])
+    c = streams.commands
+    rec = _Stamps([] if c is None else [(float(t), (float(p), float(q))) for t, p, q in zip(c.t, c.pan, c.tilt)])
     rows = []
     for d in diags:
-        ns = int(round(d.t * 1e9))
-        mine = _near(sent, ns)
-        theirs = _near(rec, ns)
-        now = head.joints.angles(d.t)
-        later = head.joints.angles(d.t + lookahead_s)
-        rows.append({"step": d.step, "t_s": d.t, "gaze": d.gaze, "source": d.gaze_source, "command": mine,
-                     "recorded_command": theirs, "head": now, "head_later": later})
+        rows.append({"step": d.step, "t_s": d.t, "gaze": d.gaze, "source": d.gaze_source, "command": sent.at(d.t),
+                     "recorded_command": rec.at(d.t), "head": head.joints.angles(d.t),
+                     "head_later": head.joints.angles(d.t + lookahead_s)})
     return rows
 
 
-def _near(table: dict[int, tuple[float, float]], ns: int) -> tuple[float, float] | None:
-    """The entry stamped within a microsecond of ``ns`` (stamps are rounded to ns by the writers)."""
-    tol = int(JOINT_SNAP_S * 1e9)
-    for k in (ns, *range(ns - tol, ns + tol + 1, max(1, tol // 4))):
-        if k in table:
-            return table[k]
-    return None
+class _Stamps:
+    """Values by time stamp, looked up within :data:`JOINT_SNAP_S` (writers round stamps to ns)."""
+
+    def __init__(self, items: list[tuple[float, tuple[float, float]]]) -> None:
+        items = sorted(items, key=lambda x: x[0])
+        self._t = [t for t, _ in items]
+        self._v = [v for _, v in items]
+
+    def at(self, t: float) -> tuple[float, float] | None:
+        i = bisect.bisect_left(self._t, t - JOINT_SNAP_S)
+        if i < len(self._t) and abs(self._t[i] - t) <= JOINT_SNAP_S:
+            return self._v[i]
+        return None
 
 
 def _angle_deg(a: tuple[float, float], b: tuple[float, float]) -> float:
