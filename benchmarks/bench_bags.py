@@ -27,6 +27,7 @@ from pathlib import Path
 from bvm.bags import SimRecorder, load_topics, read_bag, replay_bag
 from bvm.bags.topics import default_topics_path
 from bvm.experiment import ExperimentConfig, run_experiment
+from bvm.map import BVM
 
 QUICK = os.environ.get("BVM_BENCH_QUICK", "") not in ("", "0")
 OVERHEAD_S = 3.0 if QUICK else 10.0
@@ -64,6 +65,7 @@ def main() -> None:
         read_s = time.perf_counter() - t0
         res = replay_bag(root / "run30.mcap", topics, root / "replay", figures=False)
         loop_s, cpu_s = res.metrics["wall_s"], res.metrics["cpu_s"]
+        map_diff = float(abs(BVM.load(root / "replay" / "map.h5").state - BVM.load(root / "live30" / "map.h5").state).max())
         n_pairs = streams.stereo.t.size if streams.stereo is not None else 0
 
     print(f"recording overhead, {OVERHEAD_S:g} s default fused run, median of {OVERHEAD_REPEATS} alternated pairs")
@@ -84,7 +86,9 @@ def main() -> None:
           f"all threads; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print(f"{'reading the bag':28s} {read_s:8.2f} {REPLAY_S / read_s:12.2f}")
     print(f"{'replay incl. reading':28s} {loop_s + read_s:8.2f} {REPLAY_S / (loop_s + read_s):12.2f}")
-    print(f"  gaze decisions agreeing with the recorded ones: {res.metrics['gaze']['agreement']:.3f}")
+    g = res.metrics["gaze"]
+    print(f"  round trip: gaze decisions agreeing with the recorded ones {g['steps_agreeing_with_recorded_commands']}"
+          f" / {g['steps']}; map state max difference replay - live {map_diff:.3g}")
 
 
 if __name__ == "__main__":
