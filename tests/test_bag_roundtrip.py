@@ -278,3 +278,28 @@ def test_map_bag_holds_the_map_as_point_clouds(recorded: dict, tmp_path: Path) -
     np.testing.assert_array_equal(np.column_stack([rec["x"], rec["y"], rec["z"]]), pts)
     np.testing.assert_array_equal(rec["occupancy"], p)
     assert [tuple(g.position) for g in gaze] == [d.gaze for d in rep.diagnostics]
+
+
+def test_commands_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """bvm run --record, bvm replay, bvm export: exit 0, and the files they promise."""
+    from bvm.cli import main
+
+    bag = tmp_path / "run.mcap"
+    assert main(["run", "single_speaker", "--duration", "0.3", "--modality", "vision", "--width", "64",
+                 "--height", "48", "--out", str(tmp_path / "live"), "--record", str(bag)]) == 0
+    assert "bag: " in capsys.readouterr().out and bag.is_file()
+    # an existing bag is refused before the run, and nothing is left behind
+    assert main(["run", "single_speaker", "--duration", "0.3", "--out", str(tmp_path / "live2"),
+                 "--record", str(bag)]) == 2
+    assert "--overwrite" in capsys.readouterr().err and not (tmp_path / "live2").exists()
+    assert main(["replay", str(bag), "--topics", str(default_topics_path()), "--out", str(tmp_path / "rep"),
+                 "--map-bag", str(tmp_path / "map.mcap")]) == 0
+    out = capsys.readouterr().out
+    assert "agreeing with the recorded commands: 3 of 3 steps" in out
+    for name in ("map.h5", "gaze.csv", "metrics.json", "diagnostics.csv", "fig11_replay.png", "fig12_replay.png",
+                 "panorama_replay.png", "config.json"):
+        assert (tmp_path / "rep" / name).is_file(), name
+    np.testing.assert_array_equal(BVM.load(tmp_path / "rep" / "map.h5").state,
+                                  BVM.load(tmp_path / "live" / "map.h5").state)
+    assert main(["export", str(tmp_path / "rep" / "map.h5"), "--format", "pcd"]) == 0
+    assert (tmp_path / "rep" / "map.pcd").is_file()

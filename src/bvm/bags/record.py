@@ -32,6 +32,7 @@ from __future__ import annotations
 import json
 import os
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -49,7 +50,9 @@ AUDIO_SAMPLE_FORMAT = "F64LE"
 class SimRecorder:
     """Write a simulated run to the bag ``path`` (``.mcap`` file or rosbag2 folder, :class:`BagWriter`).
 
-    Pass it to ``run_experiment(..., recorder=SimRecorder(path))``.
+    Pass it to ``run_experiment(..., recorder=SimRecorder(path))``. An existing ``path`` is refused at
+    once (unless ``overwrite``); the bag is created when the run starts (:meth:`wrap`), so a run
+    refused before that leaves nothing behind.
     """
 
     def __init__(self, path: str | os.PathLike[str], *, topics: TopicsConfig | None = None,
@@ -57,8 +60,11 @@ class SimRecorder:
         self.topics = load_topics(default_topics_path()) if topics is None else topics
         if self.topics.stereo is None or self.topics.audio is None or self.topics.imu is None:
             raise ValueError("recording a simulated run needs [stereo], [audio] and [imu] sections in the topics file")
-        self.path = path
-        self.writer = BagWriter(path, overwrite=overwrite)
+        self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise FileExistsError(f"bag {self.path} exists; pass --overwrite to replace it")
+        self.overwrite = overwrite
+        self.writer: BagWriter | None = None
         self._joints: dict[int, tuple[float, float, float, float]] = {}
         self._audio_next: int | None = None  # index of the next ear sample to write
         self._fs = 0  # the ear signals' sample rate; 0 when the run does not listen
@@ -70,6 +76,7 @@ class SimRecorder:
     def wrap(self, sim: Any, configs: dict[str, Any], vision: Any, audition: Any, inertial: Any,
              head: Any) -> tuple[Any, Any, Any, Any]:
         tp = self.topics
+        self.writer = BagWriter(self.path, overwrite=self.overwrite)
         self._fs = int(sim.fs_hz) if audition is not None else 0
         self._write(tp.run_config, m.MSG["string"], m.string_msg(json.dumps(configs, default=str)), 0)
         cam = sim.stereo_camera
@@ -100,6 +107,8 @@ class SimRecorder:
 
     def close(self, sim: Any) -> None:
         """Write the ear signals not yet written (up to the end of the run) and finish the bag."""
+        if self.writer is None:
+            return
         if self._fs:
             self.audio_until(sim)
         self._flush_joints()
@@ -108,10 +117,13 @@ class SimRecorder:
         self.seconds += time.perf_counter() - c0
 
     def abort(self) -> None:
-        self.writer.abort()
+        """Drop the partial bag (after an error)."""
+        if self.writer is not None:
+            self.writer.abort()
 
     # ------------------------------------------------------------------ helpers
     def _write(self, topic: str, msgtype: str, msg: Any, ns: int) -> None:
+        assert self.writer is not None, "the recorder writes only once the run has started (wrap)"
         c0 = time.perf_counter()
         self.writer.write(topic, msgtype, msg, ns)
         self.n_messages += 1
