@@ -101,8 +101,24 @@ def cell_voxels(spec: GridSpec, occupancy: ArrayLike, *, threshold: float, resol
         R, T, P = np.broadcast_arrays(rho[None, :, None, None], theta[:, None, :, None], phi[:, None, None, :])
         cp = np.cos(P)
         p_E = np.stack([R * cp * np.sin(T), -R * np.sin(P), R * cp * np.cos(T)], axis=-1).reshape(-1, 3)
-        out.append(np.floor(_to_frame(p_E, frame) / resolution_m).astype(np.int64))
-    return np.unique(np.concatenate(out), axis=0)
+        out.append(np.unique(_pack(np.floor(_to_frame(p_E, frame) / resolution_m).astype(np.int64))))
+    return _unpack(np.unique(np.concatenate(out)))
+
+
+#: Bits per axis when three voxel indices are packed into one int64 (|index| < 2^20: 52 km at 5 cm).
+_KEY_BITS = 21
+_KEY_OFFSET = 1 << (_KEY_BITS - 1)
+
+
+def _pack(idx: NDArray[np.int64]) -> NDArray[np.int64]:
+    """(n, 3) voxel indices -> (n,) int64 keys (np.unique on 1-D keys is far faster than on rows)."""
+    u = idx + _KEY_OFFSET
+    return (u[:, 0] << (2 * _KEY_BITS)) | (u[:, 1] << _KEY_BITS) | u[:, 2]
+
+
+def _unpack(keys: NDArray[np.int64]) -> NDArray[np.int64]:
+    mask = (1 << _KEY_BITS) - 1
+    return np.stack([keys >> (2 * _KEY_BITS), (keys >> _KEY_BITS) & mask, keys & mask], axis=1) - _KEY_OFFSET
 
 
 def _header_comments(spec: GridSpec, threshold: float, frame: str) -> list[str]:
