@@ -38,7 +38,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -78,7 +78,7 @@ from bvm.viewer import ViewerFrame, export_rerun
 from bvm.viz import MapSnapshot
 
 __all__ = ["ExperimentResult", "OutputDir", "run_experiment", "resolve_scenario", "prepare_output_dir",
-           "warm_up", "RUN_RESULTS"]
+           "warm_up", "RUN_RESULTS", "RunRecorder"]
 
 #: The files a run writes (glob patterns); ``overwrite`` removes these, nothing else.
 RUN_RESULTS = ("config.json", "diagnostics.csv", "metrics.json", "map.h5", "snapshots.npz", "run.rrd",
@@ -86,6 +86,24 @@ RUN_RESULTS = ("config.json", "diagnostics.csv", "metrics.json", "map.h5", "snap
 #: The warm-up run: a coarse grid and small images compile the same kernels in seconds.
 _WARM_UP_GRID = GridSpec(n_rho=4, rho_min=1.0, rho_max=2.5, d_theta_deg=6.0, d_phi_deg=10.0)
 _WARM_UP_STEPS = 3
+
+
+class RunRecorder(Protocol):
+    """Records a run's sensor streams (``bvm.bags.SimRecorder`` writes a ROS 2 bag).
+
+    ``wrap`` gets the simulator, the configs of ``config.json`` and the loop's sources and head, and
+    returns the ones the loop will use (wrappers that record what passes through); ``step`` is called
+    after each loop step, ``close`` once at the end (also after Ctrl-C / SIGTERM), ``abort`` on an error.
+    """
+
+    def wrap(self, sim: Simulator, configs: dict[str, Any], vision: Any, audition: Any, inertial: Any,
+             head: Any) -> tuple[Any, Any, Any, Any]: ...
+
+    def step(self, sim: Simulator, diag: StepDiagnostics) -> None: ...
+
+    def close(self, sim: Simulator) -> None: ...
+
+    def abort(self) -> None: ...
 
 
 @dataclass(frozen=True)
@@ -191,7 +209,7 @@ def _speaker_sources(scenario: Scenario) -> list[str]:
     return [s.name for s in scenario.sources if s.object is not None]
 
 
-def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
+def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes, recorder: RunRecorder | None = None
            ) -> tuple[Simulator, PerceptionLoop, SimVisionSource | None, SimAudioSource | None, dict[str, Any]]:
     camera = scenario.sim.camera
     if cfg.image_width_px is not None and cfg.image_height_px is not None:
@@ -234,12 +252,15 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
         pan_speed_deg_s=head.pan_max_speed_deg_s, tilt_speed_deg_s=head.tilt_max_speed_deg_s,
         fixation_exclusion_deg=cfg.fixation_exclusion_deg,
     )
+    configs["exploration"] = exploration.to_dict()
+    sources: tuple[Any, Any, Any, Any] = (vision_src, audio_src, inertial_src, SimHead(sim))
+    if recorder is not None:
+        sources = recorder.wrap(sim, configs, *sources)
     loop = PerceptionLoop(
-        spec, config=loop_cfg, map=bvm_map, vision=vision_src, audition=audio_src, inertial=inertial_src,
-        vision_model=vis_model, audition_model=aud_model, egomotion=egomotion, head=SimHead(sim),
+        spec, config=loop_cfg, map=bvm_map, vision=sources[0], audition=sources[1], inertial=sources[2],
+        vision_model=vis_model, audition_model=aud_model, egomotion=egomotion, head=sources[3],
         clock=SimClock(sim), exploration=exploration,
     )
-    configs["exploration"] = loop.exploration.to_dict()
     return sim, loop, vision_src, audio_src, configs
 
 
@@ -278,12 +299,14 @@ def run_experiment(
     progress: Callable[[int, int], None] | None = None,
     figures: bool = True,
     guard: SignalGuard | None = None,
+    recorder: RunRecorder | None = None,
 ) -> ExperimentResult:
     """Run ``config`` and write the results folder (module docstring).
 
     ``progress(done, total)`` is called with ``done = 0`` once everything is checked and built
     (just before the first step), then after each step. ``guard``: a shared
     :class:`~bvm.experiment.interrupts.SignalGuard` (the demo's); by default the run has its own.
+    ``recorder``: records the sensor streams (e.g. ``bvm.bags.SimRecorder``, a ROS 2 bag).
     """
     scenario = resolve_scenario(config.scenario)  # a bad scenario fails before any folder exists
     guard = SignalGuard() if guard is None else guard
@@ -292,18 +315,22 @@ def run_experiment(
         out = output.path
         try:
             times = FrontEndTimes()
-            sim, loop, vision_src, audio_src, configs = _build(config, scenario, times)
+            sim, loop, vision_src, audio_src, configs = _build(config, scenario, times, recorder)
             write_text_atomic(out / "config.json", json.dumps(configs, indent=2, default=str))
             warm_up(config, scenario)
         except BaseException:
             output.discard()
+            if recorder is not None:
+                recorder.abort()
             raise
-        return _run_and_save(config, scenario, out, sim, loop, vision_src, audio_src, times, progress, figures, guard)
+        return _run_and_save(config, scenario, out, sim, loop, vision_src, audio_src, times, progress, figures, guard,
+                             recorder)
 
 
 def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: Simulator, loop: PerceptionLoop,
                   vision_src: SimVisionSource | None, audio_src: SimAudioSource | None, times: FrontEndTimes,
-                  progress: Callable[[int, int], None] | None, figures: bool, guard: SignalGuard) -> ExperimentResult:
+                  progress: Callable[[int, int], None] | None, figures: bool, guard: SignalGuard,
+                  recorder: RunRecorder | None = None) -> ExperimentResult:
     speakers = _speaker_sources(scenario)
     cam = sim.config.camera
     fov = {"hfov_deg": cam.hfov_deg, "vfov_deg": cam.vfov_deg}
@@ -336,6 +363,8 @@ def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: 
                 images={"left": image} if image is not None else None,
                 metrics={"information_gain": d.information_gain, "exploration_span": d.span},
             ))
+        if recorder is not None:
+            recorder.step(sim, d)
         if progress is not None:
             progress(d.step + 1, total)
 
@@ -347,10 +376,16 @@ def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: 
         interrupted = result.interrupted
     except KeyboardInterrupt:  # in the progress display, before the first step
         result, interrupted = None, True
+    except BaseException:
+        if recorder is not None:
+            recorder.abort()
+        raise
     wall = time.perf_counter() - wall0
     if interrupted and guard.signum is None:
         guard.signum = int(signal.SIGINT)  # a KeyboardInterrupt raised in Python code: Ctrl-C
     with guard.deferred():
+        if recorder is not None:
+            recorder.close(sim)
         diags = tuple(loop.diagnostics) if result is None else result.diagnostics
         return _save(config, scenario, out, sim, loop, audio_src, times, diags, snapshots, in_view, last_in_view,
                      viewer_frames, wall, guard.signal_name if interrupted else None, figures)
