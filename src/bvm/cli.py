@@ -16,6 +16,7 @@ __all__ = ["main", "build_parser"]
 COMMAND_MODULES: tuple[str, ...] = (
     "bvm.commands.demo",
     "bvm.commands.run",
+    "bvm.commands.sweep",
     "bvm.commands.grid_info",
     "bvm.commands.calibrate_stereo",
     "bvm.commands.calibrate_imu_camera",

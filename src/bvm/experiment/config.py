@@ -5,19 +5,23 @@
 ('audition',)
 >>> ExperimentConfig.from_dict(cfg.to_dict()) == cfg
 True
+>>> ExperimentConfig(loop=LoopConfig(gaze="entropy"), rate_hz=8.0).loop_config.rate_hz
+8.0
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
+from bvm.audition.config import AuditionConfig
 from bvm.filter import FilterConfig
 from bvm.grid import GridSpec
+from bvm.loop.config import LoopConfig
 from bvm._config_io import checked_kwargs
 
-__all__ = ["ExperimentConfig", "MODALITY_CHOICES", "MODALITY_SETS", "EQUATION_SETS"]
+__all__ = ["ExperimentConfig", "MODALITY_CHOICES", "MODALITY_SETS", "EQUATION_SETS", "LOOP_FIELDS_SET_BY_EXPERIMENT"]
 
 #: The paper's three re-enactments (Fig. 11 b-d): binaural only, stereovision only, fusion.
 MODALITY_SETS: dict[str, tuple[str, ...]] = {
@@ -29,6 +33,11 @@ MODALITY_CHOICES = tuple(MODALITY_SETS)
 #: ``"bvm"``: the models as this project runs them; ``"printed"``: the paper's equations as
 #: printed where bvm departs from them (docs/design.md, "Departures from the printed equations").
 EQUATION_SETS = ("bvm", "printed")
+#: ``LoopConfig`` fields that the experiment sets from its own fields (loop field -> experiment field).
+LOOP_FIELDS_SET_BY_EXPERIMENT: dict[str, str] = {
+    "rate_hz": "rate_hz", "modalities": "modality", "egomotion": "egomotion",
+    "min_fixation_s": "min_fixation_s", "occlusion_prior": "equations",
+}
 
 
 @dataclass(frozen=True)
@@ -75,6 +84,16 @@ class ExperimentConfig:
         The Bayesian Occupancy Filter's parameters; None: the equation set's (``FilterConfig()``,
         the still velocity prior and joint prediction chosen by measurement, or
         ``FilterConfig.paper_literal()`` for ``"printed"``).
+    loop : LoopConfig or None
+        The loop's other options (``fuse``, ``max_age_s``, ``gaze``, ``audio_gaze_threshold``,
+        ``inhibition_deg``, ``inhibition_s``); None: ``LoopConfig``'s. The fields of
+        :data:`LOOP_FIELDS_SET_BY_EXPERIMENT` come from this config's own fields
+        (:attr:`loop_config`) and must stay at ``LoopConfig``'s defaults here.
+    audition : AuditionConfig or None
+        The binaural front end's and model's options; None: the calibrated model's, with the
+        simulated head's detection level (:func:`bvm.experiment.models.run_audition_config`).
+        Options the calibration depends on recalibrate the model once, cached
+        (:func:`bvm.experiment.models.run_binaural_model`).
     """
 
     scenario: str = "single_speaker"
@@ -94,6 +113,8 @@ class ExperimentConfig:
     grid: GridSpec = GridSpec()
     equations: str = "bvm"
     filter: FilterConfig | None = None
+    loop: LoopConfig | None = None
+    audition: AuditionConfig | None = None
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITY_SETS:
@@ -124,6 +145,16 @@ class ExperimentConfig:
             raise ValueError(f"equations must be one of {EQUATION_SETS}, got {self.equations!r}")
         if self.filter is not None and not isinstance(self.filter, FilterConfig):
             raise TypeError(f"filter must be a FilterConfig or None, got {type(self.filter).__name__}")
+        if self.loop is not None:
+            if not isinstance(self.loop, LoopConfig):
+                raise TypeError(f"loop must be a LoopConfig or None, got {type(self.loop).__name__}")
+            default = LoopConfig()
+            for name, own in LOOP_FIELDS_SET_BY_EXPERIMENT.items():
+                if getattr(self.loop, name) != getattr(default, name):
+                    raise ValueError(f"loop.{name} is set by the experiment's {own!r}; set that instead "
+                                     f"(leave loop.{name} at {getattr(default, name)!r})")
+        if self.audition is not None and not isinstance(self.audition, AuditionConfig):
+            raise TypeError(f"audition must be an AuditionConfig or None, got {type(self.audition).__name__}")
 
     @property
     def modalities(self) -> tuple[str, ...]:
@@ -138,13 +169,22 @@ class ExperimentConfig:
         return FilterConfig.paper_literal() if self.equations == "printed" else FilterConfig()
 
     @property
+    def loop_config(self) -> LoopConfig:
+        """The loop's options as used: :attr:`loop` with the fields this config sets itself."""
+        return replace(LoopConfig() if self.loop is None else self.loop, rate_hz=self.rate_hz,
+                       modalities=self.modalities, egomotion=self.egomotion, min_fixation_s=self.min_fixation_s,
+                       occlusion_prior="fixed" if self.equations == "printed" else "map")
+
+    @property
     def n_steps(self) -> int:
         return int(round(self.duration_s * self.rate_hz))
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["grid"] = self.grid.to_dict()
-        d["filter"] = None if self.filter is None else self.filter.to_dict()
+        for name in ("filter", "loop", "audition"):
+            sub = getattr(self, name)
+            d[name] = None if sub is None else sub.to_dict()
         d["snapshot_times_s"] = list(self.snapshot_times_s)
         return d
 
@@ -153,6 +193,7 @@ class ExperimentConfig:
         kw = checked_kwargs(cls, d, tuples=("snapshot_times_s",))
         if "grid" in kw:
             kw["grid"] = GridSpec.from_dict(kw["grid"])
-        if kw.get("filter") is not None:
-            kw["filter"] = FilterConfig.from_dict(kw["filter"])
+        for name, sub in (("filter", FilterConfig), ("loop", LoopConfig), ("audition", AuditionConfig)):
+            if kw.get(name) is not None:
+                kw[name] = sub.from_dict(kw[name])
         return cls(**kw)

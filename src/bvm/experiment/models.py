@@ -11,9 +11,11 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
-from dataclasses import replace
+from dataclasses import fields, replace
 from functools import lru_cache
 from pathlib import Path
 
@@ -29,7 +31,8 @@ from bvm.vision import MatcherConfig, StereoCamera, VisionConfig
 from bvm.vision.calibration import sigma_min_from_reprojection
 
 __all__ = ["SIM_REPROJECTION_ERROR_PX", "CALIBRATION_SOUNDS", "vision_config", "front_end_config", "matcher_config", "binaural_model", "calibration_path",
-           "shipped_calibration_path", "calibrate_sim_model", "sim_calibration_plan", "SIM_AUDIO_BLOCK_S"]
+           "shipped_calibration_path", "calibrate_sim_model", "sim_calibration_plan", "SIM_AUDIO_BLOCK_S",
+           "RUN_TIME_AUDITION_FIELDS", "run_audition_config", "run_binaural_model"]
 
 #: Largest stereo error of the simulated pair in pixels (sub-pixel SGBM on rendered images).
 SIM_REPROJECTION_ERROR_PX = 0.5
@@ -42,6 +45,12 @@ SIM_DETECTION_LEVEL_DBFS = -50.0
 SITE_STEP_DEG = 2
 #: Speech used to calibrate the binaural model (held out from every scenario).
 CALIBRATION_SOUNDS = ("cmu_arctic_us_axb_a0004.wav", "cmu_arctic_us_axb_a0005.wav", "cmu_arctic_us_axb_a0006.wav")
+#: ``AuditionConfig`` fields a run may change without recalibrating: the online detection gates
+#: (the calibration's clean sounds pass its own, as the simulated head's detection level does
+#: today) and how the model uses the table. Any other field recalibrates (:func:`run_binaural_model`).
+RUN_TIME_AUDITION_FIELDS = ("detection_level_dbfs", "min_cues", "noise_floor_margin_db", "noise_floor_rise_db_per_s",
+                            "min_active_frames", "max_clipped_fraction", "max_log_ratio", "floor_at_broad",
+                            "no_source_density", "elevation_margin_deg")
 #: Extra disparity search range beyond the nearest map distance (a share of it).
 _DISPARITY_MARGIN = 0.1
 #: OpenCV SGBM searches disparities in multiples of 16 pixels.
@@ -81,8 +90,10 @@ def sim_calibration_plan(block_s: float = SIM_AUDIO_BLOCK_S) -> CalibrationPlan:
     return CalibrationPlan(block_s=block_s, max_blocks_per_sound=3)
 
 
-def calibrate_sim_model(ears: EarConfig, *, progress: bool = True) -> BinauralSensorModel:
-    """Calibrate the binaural model on the HRIRs of ``ears`` every :data:`SITE_STEP_DEG` degrees."""
+def calibrate_sim_model(ears: EarConfig, *, progress: bool = True,
+                        config: AuditionConfig | None = None) -> BinauralSensorModel:
+    """Calibrate the binaural model on the HRIRs of ``ears`` every :data:`SITE_STEP_DEG` degrees
+    (with ``config``'s front end; None: ``AuditionConfig()``)."""
     from bvm.sim.ears import load_hrirs
 
     source = load_hrirs(ears.hrtf, ears.sphere_radius_m)
@@ -90,7 +101,7 @@ def calibrate_sim_model(ears: EarConfig, *, progress: bool = True) -> BinauralSe
         deg = np.rint(np.degrees(source.azimuth)).astype(int)
         source = source.subset(deg % SITE_STEP_DEG == 0)
     sounds = [load_sound(data_path("sounds", name)) for name in CALIBRATION_SOUNDS]
-    return BinauralSensorModel.calibrate(source, sounds, plan=sim_calibration_plan(), progress=progress)
+    return BinauralSensorModel.calibrate(source, sounds, config=config, plan=sim_calibration_plan(), progress=progress)
 
 
 def _model_name(ears: EarConfig) -> str:
@@ -122,14 +133,57 @@ def binaural_model(ears: EarConfig, *, progress: bool = True, equations: str = "
     return model
 
 
-def _calibrated_model(ears: EarConfig, *, progress: bool) -> BinauralSensorModel:
+def run_audition_config(audition: AuditionConfig | None, ears: EarConfig, *, equations: str = "bvm") -> AuditionConfig:
+    """The audition options of a run (``ExperimentConfig.audition``): ``audition``, or the
+    calibrated model's for ``equations`` with the simulated head's detection level."""
+    if audition is not None:
+        return audition
+    return front_end_config(binaural_model(ears, progress=False, equations=equations))
+
+
+def run_binaural_model(audition: AuditionConfig | None, ears: EarConfig, *, equations: str = "bvm",
+                       progress: bool = True) -> BinauralSensorModel:
+    """The binaural model of a run: :func:`binaural_model`, with ``audition``'s options when given.
+
+    When ``audition`` differs from the calibrated model's options in a field outside
+    :data:`RUN_TIME_AUDITION_FIELDS` (e.g. ``n_bands``), the model is calibrated with it (the
+    run-time fields at the calibration's values) once and cached beside :func:`calibration_path`.
+    """
+    model = binaural_model(ears, progress=progress, equations=equations)
+    if audition is None:
+        return model
+    keep = {name: getattr(model.config, name) for name in RUN_TIME_AUDITION_FIELDS}
+    calibration = replace(audition, **keep)
+    if calibration != replace(model.config, **keep):
+        base = _calibrated_model(ears, progress=progress)
+        calibration = replace(audition, **{name: getattr(base.config, name) for name in RUN_TIME_AUDITION_FIELDS})
+        model = _calibrated_model(ears, progress=progress, config=calibration)
+    return replace(model, config=audition)
+
+
+def _config_tag(config: AuditionConfig) -> str:
+    """A short stable name of a calibration's options (for its cache file)."""
+    text = json.dumps({f.name: getattr(config, f.name) for f in fields(config)}, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+def _calibrated_model(ears: EarConfig, *, progress: bool, config: AuditionConfig | None = None) -> BinauralSensorModel:
+    if config is not None:
+        path = calibration_path(ears).with_name(f"{_model_name(ears)}_{_config_tag(config)}.npz")
+        if path.is_file():
+            return BinauralSensorModel.load(path)
+        return _calibrate_and_cache(ears, path, progress=progress, config=config)
     for path in (shipped_calibration_path(ears), calibration_path(ears)):
         if path.is_file():
             return BinauralSensorModel.load(path)
-    model = calibrate_sim_model(ears, progress=progress)
-    path = calibration_path(ears)
+    return _calibrate_and_cache(ears, calibration_path(ears), progress=progress, config=None)
+
+
+def _calibrate_and_cache(ears: EarConfig, path: Path, *, progress: bool, config: AuditionConfig | None
+                         ) -> BinauralSensorModel:
+    model = calibrate_sim_model(ears, progress=progress, config=config)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp.npz")
+    tmp = path.with_suffix(f".{os.getpid()}.tmp.npz")  # concurrent calibrations never share a file
     model.save(tmp)
     os.replace(tmp, path)
     return model

@@ -51,10 +51,10 @@ from bvm.experiment.metrics import (
     occupancy_scores,
     recall_by_recency,
 )
-from bvm.experiment.models import binaural_model, front_end_config, matcher_config, vision_config
+from bvm.experiment.models import front_end_config, matcher_config, run_binaural_model, vision_config
 from bvm.exploration import ExplorationConfig
 from bvm.geometry import angles_to_direction
-from bvm.loop import LoopConfig, PerceptionLoop, StepDiagnostics, VestibularEgomotion
+from bvm.loop import PerceptionLoop, StepDiagnostics, VestibularEgomotion
 from bvm.map import BVM
 from bvm.sim.scenario import Scenario, default_scenario_path, load_scenario
 from bvm.sim.simulator import Simulator
@@ -129,8 +129,8 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
         configs["vision"] = vis_cfg.to_dict()
     audio_src = aud_model = None
     if use_audition:
-        aud_model = binaural_model(sim.config.ears, equations=cfg.equations)
-        fe_cfg = front_end_config(aud_model)
+        aud_model = run_binaural_model(cfg.audition, sim.config.ears, equations=cfg.equations)
+        fe_cfg = cfg.audition if cfg.audition is not None else front_end_config(aud_model)
         audio_src = SimAudioSource(sim, BinauralFrontEnd(fe_cfg), block_s=cfg.audio_block_s, times=times)
         configs["audition"] = fe_cfg.to_dict()
         configs["audition_model"] = aud_model.provenance
@@ -140,9 +140,7 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes
         egomotion = VestibularEgomotion(vest)
         inertial_src = SimInertialSource(sim)
         configs["vestibular"] = vest.config.to_dict()
-    loop_cfg = LoopConfig(rate_hz=cfg.rate_hz, modalities=cfg.modalities, egomotion=cfg.egomotion,
-                          min_fixation_s=cfg.min_fixation_s,
-                          occlusion_prior="fixed" if cfg.equations == "printed" else "map")
+    loop_cfg = cfg.loop_config
     configs["loop"] = loop_cfg.to_dict()
     head = sim.config.head
     exploration = ExplorationConfig(

@@ -16,7 +16,9 @@ Object keys (``[[objects]]``): ``name``, ``kind`` (one of ``OBJECT_KINDS``), ``s
 Source keys (``[[sources]]``): ``name``, ``files`` (in ``data/sounds/``), either ``object``
 (the sound comes from that object: a person's mouth) or ``position_m`` or ``azimuth_deg`` +
 ``elevation_deg`` + ``distance_m`` (from the cyclopean point), ``level_db_spl`` (RMS sound
-pressure level at 1 m while playing), ``start_s``, ``stop_s``, ``loop``, ``gap_s``.
+pressure level at 1 m while playing), ``start_s``, ``stop_s``, ``loop``, ``gap_s``, and what a run's seed
+varies (:meth:`SourceSpec.realise`): ``start_jitter_s`` (the start, and the stop with it, is delayed by
+a uniform draw in ``[0, start_jitter_s]`` seconds) and ``shuffle`` (the files play in a random order).
 
 >>> sc = load_scenario(default_scenario_path("single_speaker"))
 >>> sc.name, round(sc.source_direction_deg("speech")[0], 1)
@@ -27,7 +29,7 @@ from __future__ import annotations
 
 import math
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -60,7 +62,8 @@ class SourceSpec:
 
     ``level_db_spl``: RMS sound pressure level at 1 m (dB re 20 uPa) of the playing signal.
     Plays from ``start_s`` until ``stop_s`` (None: the end of the run); with ``loop`` the files
-    repeat, separated by ``gap_s`` of silence.
+    repeat, separated by ``gap_s`` of silence. ``start_jitter_s`` (>= 0 s) and ``shuffle`` say
+    what a run's seed varies; :meth:`realise` draws one run's timing and order.
     """
 
     name: str
@@ -72,6 +75,23 @@ class SourceSpec:
     stop_s: float | None = None
     loop: bool = True
     gap_s: float = 0.4
+    start_jitter_s: float = 0.0
+    shuffle: bool = False
+
+    def realise(self, rng: np.random.Generator) -> "SourceSpec":
+        """One run's source: ``start_s`` (and ``stop_s``) delayed by ``U(0, start_jitter_s)``
+        seconds, the files permuted when ``shuffle``; no draw is made for what is fixed.
+
+        >>> s = SourceSpec("speech", ("a.wav", "b.wav"), 60.0, start_s=0.3, start_jitter_s=0.5, shuffle=True)
+        >>> r = s.realise(np.random.default_rng(1))
+        >>> 0.3 <= r.start_s <= 0.8, sorted(r.files), r.start_jitter_s, r.shuffle
+        (True, ['a.wav', 'b.wav'], 0.0, False)
+        """
+        delay = float(rng.uniform(0.0, self.start_jitter_s)) if self.start_jitter_s > 0 else 0.0
+        files = tuple(self.files[i] for i in rng.permutation(len(self.files))) if self.shuffle else self.files
+        return replace(self, files=files, start_s=self.start_s + delay,
+                       stop_s=None if self.stop_s is None else self.stop_s + delay,
+                       start_jitter_s=0.0, shuffle=False)
 
 
 @dataclass(frozen=True)
@@ -339,9 +359,10 @@ def _source(raw: Any, i: int, objects: tuple[SceneObject, ...], source: str) -> 
             raise s.fail("stop_s", f"must be later than start_s ({start} s), got {stop}")
     spec = SourceSpec(name=name, files=tuple(files), level_db_spl=s.number("level_db_spl", lo=0.0, hi=130.0),
                       object=obj, position_m=pos, start_s=start, stop_s=stop,
-                      loop=s.boolean("loop", True), gap_s=s.number("gap_s", 0.4, lo=0.0))
+                      loop=s.boolean("loop", True), gap_s=s.number("gap_s", 0.4, lo=0.0),
+                      start_jitter_s=s.number("start_jitter_s", 0.0, lo=0.0), shuffle=s.boolean("shuffle", False))
     s.finish(("name", "files", "object", "position_m", "azimuth_deg", "elevation_deg", "distance_m",
-              "level_db_spl", "start_s", "stop_s", "loop", "gap_s"))
+              "level_db_spl", "start_s", "stop_s", "loop", "gap_s", "start_jitter_s", "shuffle"))
     return spec
 
 

@@ -4,7 +4,9 @@ The thin stateful class over the pure parts (``head``, ``scene``, ``camera_rende
 ``ears``, ``imu``, ``groundtruth``). The clock only moves with ``advance(dt)``; sensor reads
 (``render_stereo``, ``ear_block``, ``imu_samples``) observe the world at the current time.
 All randomness (image noise, microphone noise, IMU noise and biases) comes from one
-``numpy.random.Generator`` seeded by ``seed``.
+``numpy.random.Generator`` seeded by ``seed``; the sources' timing and order (where the scenario
+lets them vary: ``start_jitter_s``, ``shuffle``) from a second stream of the same seed, so that
+a scenario that fixes them draws exactly the sensor noise it drew before.
 
 >>> from bvm.sim.scenario import default_scenario_path, load_scenario
 >>> from bvm.sim.config import CameraConfig
@@ -37,7 +39,11 @@ from bvm.sim.head import PanTiltHead
 from bvm.sim.imu import ImuSimulator
 from bvm.sim.scenario import Scenario
 
-__all__ = ["Simulator"]
+__all__ = ["Simulator", "SOURCE_STREAM"]
+
+#: Second entropy word of the generator that draws the sources' timing and order (the sensor
+#: noise generator is ``default_rng(seed)``, unchanged).
+SOURCE_STREAM = 1
 
 
 class Simulator:
@@ -48,7 +54,7 @@ class Simulator:
     scenario : Scenario
         What to simulate (``bvm.sim.scenario.load_scenario``).
     seed : int
-        Seed of all sensor noise.
+        Seed of all sensor noise and of the sources' start and order (:meth:`SourceSpec.realise`).
     config : SimConfig, optional
         Replaces ``scenario.sim``.
     camera : CameraConfig, optional
@@ -68,8 +74,11 @@ class Simulator:
         self.head = PanTiltHead(cfg.head, turntable=scenario.turntable)
         self._renderer = StereoRenderer(cfg.camera)
         self._imu = ImuSimulator(cfg.imu, self.head, rng=self._rng)
-        self._ears = EarRenderer(cfg.ears, scenario.sources, self._source_positions_head, rng=self._rng)
-        self._timelines = {s.name: SourceTimeline(s, cfg.ears.fs_hz) for s in scenario.sources}
+        source_rng = np.random.default_rng([seed, SOURCE_STREAM])
+        #: This run's sources: the scenario's, with the seed's start times and file order.
+        self.sources = tuple(s.realise(source_rng) for s in scenario.sources)
+        self._ears = EarRenderer(cfg.ears, self.sources, self._source_positions_head, rng=self._rng)
+        self._timelines = {s.name: SourceTimeline(s, cfg.ears.fs_hz) for s in self.sources}
         self._t = 0.0
         self._gt_cache: dict[tuple[GridSpec, int], NDArray[np.float32]] = {}
 

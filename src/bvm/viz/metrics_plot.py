@@ -49,6 +49,8 @@ RUN_STYLES: dict[str, dict[str, str]] = {
 }
 
 TIME_COLUMN = "t_s"
+#: Opacity of a run's confidence band.
+BAND_ALPHA = 0.2
 DEFAULT_COLUMNS: tuple[str, ...] = ("information_gain", "exploration_span")
 
 #: Other names accepted for a column (the loop's ``StepDiagnostics`` says ``t`` and ``span``).
@@ -113,6 +115,22 @@ def check_diagnostics(name: str, diag: Mapping[str, object], columns: Sequence[s
     return out
 
 
+def _bands(name: str, diag: Mapping[str, object], columns: Sequence[str], n: int) -> dict[str, tuple[NDArray, NDArray]]:
+    """The optional confidence bands of a run: columns ``<col>_lo`` and ``<col>_hi`` (both or neither)."""
+    out = {}
+    for col in columns:
+        lo, hi = diag.get(f"{col}_lo"), diag.get(f"{col}_hi")
+        if lo is None and hi is None:
+            continue
+        if lo is None or hi is None:
+            raise ValueError(f"run {name!r}: a band needs both {col}_lo and {col}_hi")
+        lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
+        if lo.shape != (n,) or hi.shape != (n,):
+            raise ValueError(f"run {name!r}: {col}_lo / {col}_hi must have the {n} rows of {TIME_COLUMN!r}")
+        out[col] = (lo, hi)
+    return out
+
+
 def _style(name: str, index: int) -> dict[str, str]:
     low = name.lower()
     for key, style in RUN_STYLES.items():
@@ -133,7 +151,9 @@ def plot_exploration_metrics(runs: Mapping[str, Mapping[str, object]], *,
     columns : the diagnostic columns to plot, one panel each.
     out : a path to save the figure to (format from the suffix, e.g. ``.png``, ``.pdf``).
 
-    Lines carry the run name as label; panel ``i`` is ``fig.axes[i]``.
+    Lines carry the run name as label; panel ``i`` is ``fig.axes[i]``. A run whose mapping also
+    holds ``<col>_lo`` and ``<col>_hi`` (e.g. a confidence interval over seeds, :mod:`bvm.sweep`)
+    gets that band shaded around its line.
     """
     config = VizConfig() if config is None else config
     if not isinstance(runs, Mapping) or not runs:
@@ -145,8 +165,11 @@ def plot_exploration_metrics(runs: Mapping[str, Mapping[str, object]], *,
     axes = fig.subplots(len(columns), 1, sharex=True, squeeze=False)[:, 0]
     for i, (name, d) in enumerate(data.items()):
         style = _style(name, i)
+        bands = _bands(name, runs[name], columns, d[TIME_COLUMN].size)
         for ax, col in zip(axes, columns):
             ax.plot(d[TIME_COLUMN], d[col], label=name, lw=1.8, **style)
+            if col in bands:
+                ax.fill_between(d[TIME_COLUMN], *bands[col], color=style["color"], alpha=BAND_ALPHA, lw=0)
     for ax, col in zip(axes, columns):
         ax.set_ylabel(COLUMN_LABELS.get(col, col), fontsize=9)
         ax.grid(True, alpha=0.3)
