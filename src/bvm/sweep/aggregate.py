@@ -191,8 +191,13 @@ def _fmt(v: float, digits: int = 4) -> str:
     return "" if v is None or (isinstance(v, float) and math.isnan(v)) else f"{v:.{digits}g}"
 
 
+def _exact(v: float) -> str:
+    """A CSV number at full precision (empty for NaN)."""
+    return "" if math.isnan(v) else repr(float(v))
+
+
 def _stat_fields(s: Summary) -> list[str]:
-    return [str(s.n), str(s.n_missing), _fmt(s.mean, 6), _fmt(s.sd, 6), _fmt(s.ci_low, 6), _fmt(s.ci_high, 6)]
+    return [str(s.n), str(s.n_missing), _exact(s.mean), _exact(s.sd), _exact(s.ci_low), _exact(s.ci_high)]
 
 
 def _md_cell(s: Summary) -> str:
@@ -244,7 +249,7 @@ def write_curves(cells: Sequence[CellRuns], out_dir: Path, options: SweepOptions
             label = f"{dict(c.cell).get(LINE_KEY, c.cell_id)} (n={len(c.seeds)})"
             lines[label] = band
             for i, t in enumerate(band["t_s"]):
-                rows.append([c.cell_id, f"{t:.4f}"] + [_fmt(band[k][i], 6) if k in band else ""
+                rows.append([c.cell_id, f"{t:.4f}"] + [_exact(band[k][i]) if k in band else ""
                                                       for col in CURVE_COLUMNS for k in (col, f"{col}_lo", f"{col}_hi")])
         cols = [col for col in CURVE_COLUMNS if all(col in b for b in lines.values())]
         path = out_dir / f"fig12_{name}.png"

@@ -140,7 +140,8 @@ class SweepSpec:
                 try:
                     cfg = apply_overrides(base_cfg, keys)
                 except SweepError as exc:
-                    raise SweepError(f"run {run_id!r}: {exc}") from None
+                    where = f"{Path(self.path).name}: " if self.path else ""
+                    raise SweepError(f"{where}run {run_id!r}: {exc}") from None
                 if run_id in seen:
                     raise SweepError(f"two runs have the id {run_id!r} (cells {seen[run_id]} and {cell_items}); "
                                      "make the values of each key distinct")

@@ -113,6 +113,7 @@ def bootstrap_band(samples: ArrayLike, *, confidence: float = DEFAULT_CONFIDENCE
         with warnings.catch_warnings():
             # A column with one outlier among equal values makes BCa's jackknife degenerate.
             warnings.simplefilter("ignore", stats.DegenerateDataWarning)
+            warnings.simplefilter("ignore", RuntimeWarning)  # its acceleration 0 / 0: NaN, handled below
             res = stats.bootstrap((x[:, varies],), np.mean, method="BCa", rng=np.random.default_rng(seed), **kw)
         ci_lo, ci_hi = res.confidence_interval.low, res.confidence_interval.high
         if np.any(~np.isfinite(ci_lo) | ~np.isfinite(ci_hi)):
