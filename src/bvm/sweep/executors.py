@@ -11,7 +11,9 @@ cancelling every pending task (their ``.partial`` folders are removed by the nex
 from __future__ import annotations
 
 import importlib.util
-from collections.abc import Callable, Sequence
+import os
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 from bvm.sweep.task import RunOutcome, RunTask, run_task, thread_environment
@@ -59,15 +61,20 @@ class RayExecutor:
         except ImportError:
             raise RuntimeError("Ray is not installed: pip install 'bvm[ray]', or run with --executor local") from None
 
+        threads = {t.threads for t in tasks}
         started = not ray.is_initialized()
+        # A local instance started here with one thread count inherits that environment from this
+        # process (its prestarted workers then serve the tasks); otherwise each task asks for it
+        # through its runtime_env (Ray then starts workers for it, about a second more each).
+        inherit = started and self.address is None and len(threads) == 1
         if started:
-            ray.init(address=self.address, num_cpus=self.num_cpus if self.address is None else None,
-                     include_dashboard=False, log_to_driver=False, configure_logging=False)
+            with _environment(thread_environment(next(iter(threads))) if inherit else {}):
+                ray.init(address=self.address, num_cpus=self.num_cpus if self.address is None else None,
+                         include_dashboard=False, log_to_driver=False, configure_logging=False)
         try:
-            threads = {t.threads for t in tasks}
-            remotes = {n: ray.remote(task_fn).options(num_cpus=n, max_retries=0,
-                                                      runtime_env={"env_vars": thread_environment(n)})
-                       for n in threads}
+            remotes = {n: ray.remote(task_fn).options(
+                num_cpus=n, max_retries=0, **({} if inherit else {"runtime_env": {"env_vars": thread_environment(n)}}))
+                for n in threads}
             pending = {remotes[t.threads].remote(t): t for t in tasks}
             try:
                 while pending:
@@ -87,6 +94,21 @@ class RayExecutor:
         finally:
             if started:
                 ray.shutdown()
+
+
+@contextmanager
+def _environment(values: dict[str, str]) -> Iterator[None]:
+    """``os.environ`` with ``values`` set, restored afterwards."""
+    saved = {k: os.environ.get(k) for k in values}
+    os.environ.update(values)
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 def make_executor(name: str, *, address: str | None = None) -> LocalExecutor | RayExecutor:
