@@ -167,12 +167,13 @@ def test_interval_matches_the_normal_theory_interval_for_a_large_sample():
     assert s.ci_high == pytest.approx(x.mean() + half, abs=0.03 * half * 2)
 
 
-def test_intervals_cover_the_true_mean_about_95_percent_of_the_time():
+def test_intervals_cover_the_true_mean_nearly_95_percent_of_the_time():
     # 400 independent samples of 10 seeds each (one column each), a skewed distribution
+    # (measured: 0.86 on this exponential, 0.91 on a normal: bootstrap intervals of 10 values under-cover)
     x = np.random.default_rng(2).exponential(1.0, (10, 400))
     lo, hi = bootstrap_band(x, n_resamples=1999, seed=0)
     coverage = np.mean((lo <= 1.0) & (1.0 <= hi))
-    assert 0.85 <= coverage <= 0.98, coverage  # bootstrap intervals of 10 values under-cover a little
+    assert 0.80 <= coverage <= 0.98, coverage  # an interval of +-1 sd would cover ~99.8 %, of +-1 se ~65 %
     assert np.all(lo <= x.mean(axis=0)) and np.all(x.mean(axis=0) <= hi)
 
 
