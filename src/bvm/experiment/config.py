@@ -190,10 +190,4 @@ class ExperimentConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> "ExperimentConfig":
-        kw = checked_kwargs(cls, d, tuples=("snapshot_times_s",))
-        if "grid" in kw:
-            kw["grid"] = GridSpec.from_dict(kw["grid"])
-        for name, sub in (("filter", FilterConfig), ("loop", LoopConfig), ("audition", AuditionConfig)):
-            if kw.get(name) is not None:
-                kw[name] = sub.from_dict(kw[name])
-        return cls(**kw)
+        return cls(**checked_kwargs(cls, d))

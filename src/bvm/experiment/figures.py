@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bvm.experiment.metrics import OCCUPIED_THRESHOLD
+from bvm.persistence import atomic_file
 from bvm.viz import (
     VizConfig,
     diagnostics_to_columns,
@@ -20,6 +21,8 @@ from bvm.viz import (
 )
 
 if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
     from bvm.experiment.runner import ExperimentResult
 
 __all__ = ["write_run_figures", "write_comparison_figures", "diagnostic_columns", "FIG11_VIEW", "FIG11_STYLE",
@@ -35,6 +38,12 @@ FIG11_STYLE = VizConfig(cutaway_deg=100.0, top_inset=True)
 FIG12_COLUMNS = ("information_gain", "exploration_span", "retained_span")
 
 
+def _save(fig: "Figure", path: Path) -> None:
+    """Write ``fig`` as PNG atomically (at the figure's own dpi)."""
+    with atomic_file(path) as fh:
+        fig.savefig(fh, format="png")
+
+
 def diagnostic_columns(result: "ExperimentResult") -> dict[str, NDArray[np.float64]]:
     """The run's per-step diagnostics as columns (``t``, ``information_gain``, ``span``, ...)."""
     return diagnostics_to_columns([d.to_dict() for d in result.diagnostics])
@@ -47,16 +56,16 @@ def write_run_figures(result: "ExperimentResult") -> list[Path]:
     paths: list[Path] = []
     if result.snapshots:
         p = out / f"fig11_{m}.png"
-        plot_map_sequence(spec, list(result.snapshots), threshold=OCCUPIED_THRESHOLD, view=FIG11_VIEW,
-                          config=FIG11_STYLE, out=str(p))
+        _save(plot_map_sequence(spec, list(result.snapshots), threshold=OCCUPIED_THRESHOLD, view=FIG11_VIEW,
+                                config=FIG11_STYLE), p)
         paths.append(p)
         last = result.snapshots[-1]
         p = out / f"panorama_{m}.png"
-        plot_panorama(spec, last.occupancy, out=str(p))
+        _save(plot_panorama(spec, last.occupancy), p)
         paths.append(p)
     if result.diagnostics:
         p = out / f"fig12_{m}.png"
-        plot_exploration_metrics({m: diagnostic_columns(result)}, columns=FIG12_COLUMNS, out=str(p))
+        _save(plot_exploration_metrics({m: diagnostic_columns(result)}, columns=FIG12_COLUMNS), p)
         paths.append(p)
     return paths
 
@@ -76,10 +85,10 @@ def write_comparison_figures(results: Mapping[str, "ExperimentResult"], out_dir:
     paths: list[Path] = []
     if rows and len({len(v) for v in rows.values()}) == 1:
         p = out_dir / "fig11_single_speaker.png"
-        plot_map_grid(spec, rows, threshold=OCCUPIED_THRESHOLD, view=FIG11_VIEW, config=FIG11_STYLE, out=str(p))
+        _save(plot_map_grid(spec, rows, threshold=OCCUPIED_THRESHOLD, view=FIG11_VIEW, config=FIG11_STYLE), p)
         paths.append(p)
     p = out_dir / "fig12_information_gain_span.png"
-    plot_exploration_metrics({name: diagnostic_columns(res) for name, res in results.items()},
-                             columns=FIG12_COLUMNS, out=str(p))
+    _save(plot_exploration_metrics({name: diagnostic_columns(res) for name, res in results.items()},
+                                   columns=FIG12_COLUMNS), p)
     paths.append(p)
     return paths

@@ -24,10 +24,12 @@ bvm.sweep.keys.SweepError: unknown key 'filter.epz': FilterConfig has no field '
 
 from __future__ import annotations
 
+import typing
 from collections.abc import Callable, Mapping
 from dataclasses import fields, replace
 from typing import Any
 
+from bvm._config_io import checked_value
 from bvm.audition.config import AuditionConfig
 from bvm.experiment.config import LOOP_FIELDS_SET_BY_EXPERIMENT, ExperimentConfig
 from bvm.filter import FilterConfig
@@ -54,28 +56,13 @@ def experiment_keys() -> tuple[str, ...]:
     return tuple(n for n in _init_fields(ExperimentConfig) if n not in NAMESPACES)
 
 
-def _check_type(key: str, annotation: str, value: Any) -> Any:
-    """``value`` as the field annotated ``annotation`` takes it (TOML lists -> tuples); a wrong
-    kind of value (a string for a number, a number for a flag) is refused by name."""
-    ann = str(annotation).replace(" ", "")
-    kinds = set(ann.split("|"))
-    if isinstance(value, list):
-        value = tuple(value)
-    if isinstance(value, bool):
-        ok = "bool" in kinds
-    elif isinstance(value, int):
-        ok = bool(kinds & {"int", "float"})
-    elif isinstance(value, float):
-        ok = "float" in kinds
-    elif isinstance(value, str):
-        ok = "str" in kinds
-    elif isinstance(value, tuple):
-        ok = any(k.startswith("tuple") for k in kinds)
-    else:
-        ok = False
-    if not ok:
-        raise SweepError(f"{key} = {value!r}: expected a value of type {annotation}")
-    return value
+def _checked(key: str, cls: type, name: str, value: Any) -> Any:
+    """``value`` as field ``name`` of ``cls`` takes it (the saved-config reader's type checks:
+    TOML lists become tuples, a string for a number or a number for a flag is refused)."""
+    try:
+        return checked_value(value, typing.get_type_hints(cls)[name], key)
+    except (TypeError, ValueError) as exc:
+        raise SweepError(str(exc)) from None
 
 
 def check_key(key: str) -> tuple[str | None, str]:
@@ -126,7 +113,7 @@ def apply_overrides(base: ExperimentConfig, overrides: Mapping[str, Any], *,
     for key, value in overrides.items():
         space, name = check_key(key)
         cls = ExperimentConfig if space is None else NAMESPACES[space]
-        value = _check_type(key, _init_fields(cls)[name].type, value)
+        value = _checked(key, cls, name, value)
         if space is None:
             if name in plain:
                 raise SweepError(f"key {key!r} sets {name!r}, which another key sets too")

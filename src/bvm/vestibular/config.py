@@ -1,6 +1,6 @@
 """``VestibularConfig``: every parameter of the vestibular model, with units, defined once.
 
-The model is written in continuous time (SPEC.md section 6, with the departures listed in
+The model is written in continuous time (docs/conventions.md section 6, with the departures listed in
 :mod:`bvm.vestibular.model`): noises are white-noise *densities* and priors are processes with
 time constants, so the estimate does not depend on the sample rate and irregular time steps
 are fine. Over a step ``dt`` a sensor's averaging error has variance ``density**2 / dt`` and
@@ -17,6 +17,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from bvm._config_io import checked_kwargs
+
 __all__ = ["VestibularConfig", "STANDARD_GRAVITY_M_S2", "OMEGA_MODELS"]
 
 #: Standard gravity (m/s^2), the default magnitude of G.
@@ -30,7 +32,7 @@ OMEGA_MODELS = ("process", "perceptual")
 
 @dataclass(frozen=True)
 class VestibularConfig:
-    """Parameters of the Bayesian vestibular model (SPEC.md section 6, paper Fig. 7).
+    """Parameters of the Bayesian vestibular model (docs/conventions.md section 6, paper Fig. 7).
 
     Angular velocity Omega
     ----------------------
@@ -222,9 +224,5 @@ class VestibularConfig:
 
     @classmethod
     def from_dict(cls, d: dict[str, object]) -> "VestibularConfig":
-        """Inverse of :meth:`to_dict`; unknown keys are an error."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(d) - names
-        if unknown:
-            raise ValueError(f"unknown VestibularConfig keys {sorted(unknown)}; allowed: {sorted(names)}")
-        return cls(**d)  # type: ignore[arg-type]
+        """Inverse of :meth:`to_dict`; unknown keys and wrong types are named (``bvm._config_io``)."""
+        return cls(**checked_kwargs(cls, d))
