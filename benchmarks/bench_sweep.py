@@ -116,8 +116,7 @@ def paper_claims() -> None:
     print(f"{report.count('done')} runs now, {report.count('skipped')} from before, {report.count('failed')} failed, "
           f"{time.perf_counter() - t0:.0f} s")
     cells = collect(spec.expand(), PAPER_DIR / "runs")
-    o = spec.options
-    kw = dict(confidence=o.confidence, n_resamples=o.bootstrap_resamples, seed=o.bootstrap_seed)
+    kw = spec.options.interval
     metrics = (("first fixation of the speaker, s", "time_to_first_fixation_s.speech"),
                ("information gain, nats/step", "information_gain_mean_nats"),
                ("exploration span (final)", "exploration_span_final"),

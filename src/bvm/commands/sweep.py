@@ -7,6 +7,7 @@ import argparse
 import sys
 
 from bvm.sweep import EXECUTORS, load_sweep, make_executor, run_sweep
+from bvm.sweep.runner import validate_runs
 
 NAME = "sweep"
 HELP = "run a sweep (scenarios x modalities x parameters x seeds) on Ray or serially, and summarise it"
@@ -19,7 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="ray: one Ray task per run (default: a local Ray instance); local: serially, without Ray")
     p.add_argument("--address", default=None,
                    help="Ray cluster address (e.g. ray://head:10001 or auto); default: start Ray on this machine")
-    p.add_argument("--check", action="store_true", help="validate the sweep and list its runs, run nothing")
+    p.add_argument("--check", action="store_true",
+                   help="validate the sweep (keys, values, scenarios) and list its runs; run nothing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -28,6 +30,7 @@ def run(args: argparse.Namespace) -> int:
     executor = make_executor(args.executor, address=args.address)
     if args.check:
         runs = spec.expand()
+        validate_runs(runs, prepare_models=False)
         for r in runs:
             print(r.run_id)
         print(f"{len(runs)} runs in {len({r.cell for r in runs})} cells: valid", file=sys.stderr)

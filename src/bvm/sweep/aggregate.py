@@ -136,8 +136,7 @@ def _metric_names(cells: Sequence[CellRuns]) -> list[str]:
 
 def summary_rows(cells: Sequence[CellRuns], options: SweepOptions) -> list[tuple[CellRuns, str, Summary]]:
     """``(cell, metric, Summary)`` for every cell and scalar metric."""
-    kw = dict(confidence=options.confidence, n_resamples=options.bootstrap_resamples, seed=options.bootstrap_seed)
-    return [(c, name, summarise(c.values(name), **kw)) for c in cells for name in _metric_names(cells)]
+    return [(c, name, summarise(c.values(name), **options.interval)) for c in cells for name in _metric_names(cells)]
 
 
 @dataclass(frozen=True)
@@ -176,14 +175,13 @@ def comparisons(cells: Sequence[CellRuns], keys: Sequence[str]) -> list[Comparis
 def paired_rows(cells: Sequence[CellRuns], keys: Sequence[str], options: SweepOptions
                 ) -> list[tuple[Comparison, str, Summary]]:
     """``(comparison, metric, Summary of b - a over the shared seeds)``."""
-    kw = dict(confidence=options.confidence, n_resamples=options.bootstrap_resamples, seed=options.bootstrap_seed)
     names = _metric_names(cells)
     rows = []
     for comp in comparisons(cells, keys):
         seeds = [s for s in comp.cell_a.seeds if s in comp.cell_b.seeds]
         for name in names:
             a, b = comp.cell_a.by_seed(name), comp.cell_b.by_seed(name)
-            rows.append((comp, name, paired_difference([a[s] for s in seeds], [b[s] for s in seeds], **kw)))
+            rows.append((comp, name, paired_difference([a[s] for s in seeds], [b[s] for s in seeds], **options.interval)))
     return rows
 
 
@@ -230,8 +228,7 @@ def _band(cell: CellRuns, options: SweepOptions) -> dict[str, np.ndarray]:
         x = np.stack([c[col][:n] for c in cell.curves])
         out[col] = x.mean(axis=0)
         if x.shape[0] >= 2:
-            out[f"{col}_lo"], out[f"{col}_hi"] = bootstrap_band(
-                x, confidence=options.confidence, n_resamples=options.bootstrap_resamples, seed=options.bootstrap_seed)
+            out[f"{col}_lo"], out[f"{col}_hi"] = bootstrap_band(x, **options.interval)
     return out
 
 

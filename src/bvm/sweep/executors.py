@@ -20,6 +20,9 @@ from bvm.sweep.task import RunOutcome, RunTask, run_task, thread_environment
 
 __all__ = ["EXECUTORS", "LocalExecutor", "RayExecutor", "make_executor", "TaskFunction"]
 
+#: Ray's setting of its workers' niceness increment (``ray._private.ray_constants``).
+RAY_WORKER_NICENESS = "RAY_worker_niceness"
+
 #: ``bvm sweep --executor`` choices.
 EXECUTORS = ("ray", "local")
 
@@ -68,7 +71,12 @@ class RayExecutor:
         # through its runtime_env (Ray then starts workers for it, about a second more each).
         inherit = started and self.address is None and len(threads) == 1
         if started:
-            with _environment(thread_environment(next(iter(threads))) if inherit else {}):
+            env = thread_environment(next(iter(threads))) if inherit else {}
+            if self.address is None:
+                # Ray nices its workers by 15; the serial executor runs at the caller's niceness,
+                # so do these (``nice bvm sweep ...`` still lowers both).
+                env[RAY_WORKER_NICENESS] = "0"
+            with _environment(env):
                 ray.init(address=self.address, num_cpus=self.num_cpus if self.address is None else None,
                          include_dashboard=False, log_to_driver=False, configure_logging=False)
         try:

@@ -56,9 +56,10 @@ class SweepReport:
         return sum(1 for s in self.status.values() if s == status)
 
 
-def validate_runs(runs: Sequence[SweepRun], *, progress: bool = False) -> None:
+def validate_runs(runs: Sequence[SweepRun], *, prepare_models: bool = True, progress: bool = False) -> None:
     """Everything a run needs that can be checked without running it: each scenario loads, and
-    each binaural model the runs need is calibrated now (once, cached) rather than by every worker."""
+    (``prepare_models``) each binaural model the runs need is calibrated now (once, cached)
+    rather than by every worker."""
     from bvm.experiment import resolve_scenario
     from bvm.experiment.models import run_binaural_model
 
@@ -71,7 +72,7 @@ def validate_runs(runs: Sequence[SweepRun], *, progress: bool = False) -> None:
             except (ValueError, FileNotFoundError) as exc:
                 raise SweepError(f"run {run.run_id!r}: scenario {name!r}: {exc}") from None
     models = set()
-    for run in runs:
+    for run in runs if prepare_models else ():
         cfg = run.config
         if "audition" not in cfg.modalities:
             continue

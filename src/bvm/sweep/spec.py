@@ -90,6 +90,11 @@ class SweepOptions:
         if isinstance(c, bool) or not isinstance(c, (int, float)) or not 0.0 < c < 1.0:
             raise SweepError(f"options.confidence must lie in (0, 1), got {c!r}")
 
+    @property
+    def interval(self) -> dict[str, Any]:
+        """The keywords of :func:`bvm.sweep.stats.summarise` these options ask for."""
+        return {"confidence": self.confidence, "n_resamples": self.bootstrap_resamples, "seed": self.bootstrap_seed}
+
 
 @dataclass(frozen=True)
 class SweepRun:
