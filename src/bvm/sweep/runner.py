@@ -206,6 +206,9 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, executor: LocalExecutor |
         wall = time.perf_counter() - t0
         if bar is not None:
             bar.close()
+        for r in runs:  # a Ray task may finish its folder after the interrupt stopped listening
+            if status[r.run_id] in ("pending", "interrupted") and _finished(r, runs_dir):
+                status[r.run_id] = "done"
         _write_runs_csv(out / "runs.csv", runs, status, errors, walls)
     summaries = {}
     if not interrupted:
