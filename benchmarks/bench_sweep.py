@@ -105,7 +105,15 @@ def _cell(cells: tuple[CellRuns, ...], **keys: str) -> CellRuns:
 
 
 def _iv(s) -> str:
-    return f"{s.mean:.3f} [{s.ci_low:.3f}, {s.ci_high:.3f}]" + (f" ({s.n_missing} none)" if s.n_missing else "")
+    if s.n == 0:
+        return f"none of {s.n_missing}"
+    text = f"{s.mean:.4g} [{s.ci_low:.4g}, {s.ci_high:.4g}]" if s.n > 1 else f"{s.mean:.4g} (n=1)"
+    return text + (f" ({s.n_missing} none)" if s.n_missing else "")
+
+
+def _never_as(values: list, bound: float) -> list:
+    """A first-fixation time that never happened, as the run's end: a lower bound of the time."""
+    return [bound if v is None else v for v in values]
 
 
 def paper_claims() -> None:
@@ -135,10 +143,14 @@ def paper_claims() -> None:
                                  ("fused - vision span", "exploration_span_final", "vision", "fused")):
             ca, cb = _cell(cells, modality=a, equations=eq), _cell(cells, modality=b, equations=eq)
             seeds = [s for s in ca.seeds if s in cb.seeds]
-            d = paired_difference([ca.by_seed(key)[s] for s in seeds], [cb.by_seed(key)[s] for s in seeds], **kw)
-            never = sum(v is None for v in ca.values(key)), sum(v is None for v in cb.values(key))
-            note = f"; never fixated: {a} {never[0]}, {b} {never[1]}" if key.startswith("time") else ""
-            print(f"  {label:<34} {_iv(d)}  n={d.n}{note}")
+            va, vb = [ca.by_seed(key)[s] for s in seeds], [cb.by_seed(key)[s] for s in seeds]
+            d = paired_difference(va, vb, **kw)
+            print(f"  {label:<34} {_iv(d)}  n={d.n}")
+            if key.startswith("time") and (None in va or None in vb):
+                end = _cell(cells, modality=b, equations=eq).metrics[0]["simulated_s"]
+                low = paired_difference(_never_as(va, end), _never_as(vb, end), **kw)
+                print(f"  {'  never fixated = the run end':<34} {_iv(low)}  n={low.n} (a lower bound; never: "
+                      f"{a} {va.count(None)}, {b} {vb.count(None)} of {len(seeds)})")
     print(f"\nfull tables: {PAPER_DIR / 'summary.md'}")
 
 
