@@ -30,6 +30,7 @@ _INPUT_ERRORS = (ValueError, TypeError, KeyError, OSError, EOFError)
 COMMAND_MODULES: tuple[str, ...] = (
     "bvm.commands.demo",
     "bvm.commands.run",
+    "bvm.commands.sweep",
     "bvm.commands.grid_info",
     "bvm.commands.calibrate_stereo",
     "bvm.commands.calibrate_imu_camera",
