@@ -14,6 +14,8 @@ demo (``bvm demo``) repeats them on the paper grid. What must hold (paper sectio
   head's horizon (``AuditionConfig.elevation_margin_deg``).
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -64,6 +66,12 @@ def test_noise_burst_leaves_a_false_positive_that_audition_keeps_and_vision_clea
     """Open loop, head still at pan = tilt = 0: the real ear signals through the real front end and
     binaural model into the map for 30 s, then stereo columns that see the burst's direction empty."""
     scenario = resolve_scenario("single_speaker")
+    # The paper's timing (the talk starts at 0.3 s, sentences in file order), not a seed's draw: a
+    # draw that has the talker at full voice through the burst's 0.8 s hides it (one source per
+    # block); the closed-loop sweeps report how often that happens.
+    speech = next(s for s in scenario.sources if s.name == "speech")
+    fixed = replace(speech, start_jitter_s=0.0, shuffle=False)
+    scenario = replace(scenario, sources=tuple(fixed if s is speech else s for s in scenario.sources))
     sim = Simulator(scenario, seed=0)
     model = binaural_model(sim.config.ears)
     front_end = BinauralFrontEnd(front_end_config(model))

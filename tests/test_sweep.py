@@ -49,7 +49,7 @@ def test_bad_keys_and_values_are_named(overrides, match):
 def test_subsystem_keys_change_the_configuration_the_run_would_use():
     printed = apply_overrides(ExperimentConfig(), {"equations": "printed", "filter.eps": 0.01})
     # the printed equations' filter, with eps changed (not FilterConfig() with eps changed)
-    assert printed.filter_config == FilterConfig.paper_literal(eps=0.01)
+    assert printed.filter_config == replace(FilterConfig.paper_literal(), eps=0.01)
     cfg = apply_overrides(ExperimentConfig(), {"loop.rate_hz": 8, "loop.gaze": "entropy", "loop.inhibition_s": 2.0,
                                                "grid.d_theta_deg": 4.0})
     assert cfg.rate_hz == 8.0 and cfg.loop_config.rate_hz == 8.0
