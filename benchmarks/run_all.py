@@ -24,6 +24,8 @@ def main(argv: list[str]) -> int:
         print(f"\n=== {script.stem} ===", flush=True)
         spec = importlib.util.spec_from_file_location(script.stem, script)
         module = importlib.util.module_from_spec(spec)
+        # registered before it runs, as an import would: dataclasses look their module up there
+        sys.modules[script.stem] = module
         t0 = time.perf_counter()
         try:
             spec.loader.exec_module(module)
