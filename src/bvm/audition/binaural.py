@@ -304,15 +304,26 @@ class BinauralFrontEnd:
             return none("incoherent")
         if c.itd_method == "gcc_phat":
             # GCC-PHAT over the selected time-frequency cells (each bin belongs to one band)
-            cells = sel[:, np.maximum(fr.bin_band, 0)] & (fr.bin_band >= 0)[None, :]
+            # (itd_cells="loud": every in-band bin of every loud frame)
+            rows = sel if c.itd_cells == "selected" else np.broadcast_to(loud[:, None], sel.shape)
+            cells = rows[:, np.maximum(fr.bin_band, 0)] & (fr.bin_band >= 0)[None, :]
             itd = gcc_phat_itd(np.sum(np.where(cells, fr.cross[frame_slice], 0.0), axis=0), c.fs_hz, c.max_itd_s)
         else:  # peak of the summary (summed selected) correlation of the binaural unit
             summary = np.einsum("kb,kbl->l", sel.astype(np.float64), fr.gamma[frame_slice])
             pos, _ = parabolic_peak(summary)
             itd = float((pos - (summary.size - 1) // 2) / c.fs_hz)
         mask = sel.any(axis=0)
-        p_l = np.where(sel, fr.power_left[frame_slice], 0.0).sum(axis=0)
-        p_r = np.where(sel, fr.power_right[frame_slice], 0.0).sum(axis=0)
+        pl_f, pr_f = fr.power_left[frame_slice], fr.power_right[frame_slice]
+        ild_sel = sel
+        if c.ild_onset_db > 0.0:
+            # onset cells: band power P = p_L + p_R up by >= ild_onset_db since the frame before
+            pw = pl_f + pr_f
+            rising = np.zeros_like(sel)
+            rising[1:] = pw[1:] >= 10.0 ** (c.ild_onset_db / 10.0) * pw[:-1]
+            onset = sel & rising
+            ild_sel = np.where(onset.any(axis=0)[None, :], onset, sel)  # bands without an onset: all cells
+        p_l = np.where(ild_sel, pl_f, 0.0).sum(axis=0)
+        p_r = np.where(ild_sel, pr_f, 0.0).sum(axis=0)
         ild = np.where(mask, 10.0 * np.log10((p_r + _TINY) / (p_l + _TINY)), np.nan)
         band_itd = np.full(B, np.nan)
         itd_sel = np.where(sel, fr.itd_s[frame_slice], np.nan)

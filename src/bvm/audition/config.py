@@ -7,12 +7,14 @@ from dataclasses import asdict, dataclass
 
 from bvm._config_io import checked_kwargs
 
-__all__ = ["AuditionConfig", "ITD_METHODS", "NO_SOURCE_DENSITIES"]
+__all__ = ["AuditionConfig", "ITD_METHODS", "NO_SOURCE_DENSITIES", "ITD_CELLS"]
 
 #: Allowed ``AuditionConfig.itd_method`` values.
 ITD_METHODS = ("gcc_phat", "summary")
 #: Allowed values of ``AuditionConfig.no_source_density``.
 NO_SOURCE_DENSITIES = ("mixture", "broad")
+#: Which time-frequency cells the GCC-PHAT block ITD sums (``AuditionConfig.itd_cells``).
+ITD_CELLS = ("selected", "loud")
 
 
 @dataclass(frozen=True)
@@ -32,7 +34,16 @@ class AuditionConfig:
         ``max_itd_s``: lag range searched (the head's physical range). ``itd_method``: the block
         ITD is ``"gcc_phat"``, the GCC-PHAT over the selected time-frequency cells
         (:mod:`bvm.audition.gcc`), or ``"summary"``, the peak of the summed correlation functions
-        of the selected cues (Faller & Merimaa). ``coherence_c0``: cues
+        of the selected cues (Faller & Merimaa). ``itd_cells``: the cells the GCC-PHAT ITD sums,
+        ``"selected"`` (default: the coherence-selected cells, as the ILDs) or ``"loud"`` (every
+        in-band bin of every frame above the detection thresholds: the block ITD
+        ``argmax_tau sum_{loud frames k} sum_f PHAT_k(f) e^{2 pi i f tau}``, which in reverberation
+        keeps the cells that coherence selection drops). ``ild_onset_db``: when > 0, a band's
+        ILD sums only its selected cells at an onset, where the band power ``P = p_L + p_R``
+        rose by at least this much since the frame before, ``P_k >= 10^(ild_onset_db / 10) P_{k-1}``
+        (the direct sound, before the room's reflections build up: a precedence weighting);
+        a band without such a cell keeps all its selected cells. 0 (default): every selected
+        cell. ``coherence_c0``: cues
         with interaural coherence below it are discarded. ``warmup_s``: the start of a block
         where the filters settle, ignored.
     Detection
@@ -78,6 +89,8 @@ class AuditionConfig:
     hop_s: float = 0.010
     max_itd_s: float = 0.0009
     itd_method: str = "gcc_phat"
+    itd_cells: str = "selected"
+    ild_onset_db: float = 0.0
     coherence_c0: float = 0.9
     warmup_s: float = 0.020
     detection_level_dbfs: float = -70.0
@@ -112,6 +125,11 @@ class AuditionConfig:
             raise ValueError("need ihc_highpass_hz < ihc_lowpass_hz < fs_hz / 2")
         if self.itd_method not in ITD_METHODS:
             raise ValueError(f"itd_method must be one of {ITD_METHODS}, got {self.itd_method!r}")
+        if not (isinstance(self.ild_onset_db, (int, float)) and math.isfinite(self.ild_onset_db)
+                and self.ild_onset_db >= 0):
+            raise ValueError(f"ild_onset_db must be a finite number >= 0 dB, got {self.ild_onset_db!r}")
+        if self.itd_cells not in ITD_CELLS:
+            raise ValueError(f"itd_cells must be one of {ITD_CELLS}, got {self.itd_cells!r}")
         if not 0.0 <= self.coherence_c0 < 1.0:
             raise ValueError(f"coherence_c0 must be in [0, 1), got {self.coherence_c0}")
         if self.warmup_s < 0 or not 0.0 <= self.max_clipped_fraction < 1.0:
