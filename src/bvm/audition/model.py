@@ -71,6 +71,20 @@ _FORMAT = "bvm-binaural-model-1"
 _TIE_BREAK = 1e-6
 
 
+def front_back_mirror(azimuth: NDArray[np.float64]) -> NDArray[np.intp]:
+    """Index of the front-back mirror ``pi - theta`` of every azimuth of a regular grid starting at -pi
+    (the nearest grid azimuth when ``pi - theta`` is not on it)."""
+    n = azimuth.size
+    d = 2.0 * math.pi / n
+    return np.mod(np.rint((math.pi - azimuth + math.pi) / d).astype(np.intp), n)
+
+
+def front_back_term(lr_ild: NDArray[np.float64], mirror: NDArray[np.intp], axis: int = 1) -> NDArray[np.float64]:
+    """``log 2 - log(1 + exp(L(mirror) - L))`` along the azimuth ``axis`` of the ILD log-ratios ``L``:
+    log of twice the ILDs' posterior of this entry against its front-back mirror (<= log 2)."""
+    return math.log(2.0) - np.logaddexp(0.0, np.take(lr_ild, mirror, axis=axis) - lr_ild)
+
+
 @dataclass(frozen=True)
 class SourceEstimate:
     """Question 2: ``prob`` = P(S_C = 1 | Z C) per map cell (float32, ``spec.shape``) and the MAP cell
@@ -93,7 +107,18 @@ class BinauralSensorModel:
     ``centre_frequencies_hz`` ``(n_bands,)``. ``provenance``: free text (JSON) on how it was made.
     ``itd_weight``, ``ild_weight``: tempering of the ITD term and of the sum of the ILD terms
     of the log-ratio (1 = the bands taken as independent; fitted by
-    :func:`bvm.audition.multicondition.fit_tempering`).
+    :func:`bvm.audition.multicondition.fit_tempering`). ``fb_weight``: weight of the ILDs'
+    front-back term (0, the default, leaves it out; fitted by
+    :func:`bvm.audition.multicondition.fit_tempering_fb`): with ``L(theta)`` the summed ILD
+    log-ratio of an entry and ``L(pi - theta)`` that of its front-back mirror (same elevation
+    and distance, same lateral angle),
+
+        lr = w_itd lr_ITD + w_ild L(theta) + w_fb [log 2 - log(1 + exp(L(pi - theta) - L(theta)))],
+
+    the bracket being ``log 2 P(this hemisphere | ILDs)`` of the mirror pair: bounded above by
+    ``log 2``, equal for the two mirror images when the ILDs cannot tell them apart, so it
+    decides front from back without pulling the lateral angle (left to the ITD, and to the
+    ``w_ild`` term, which may then be small).
     """
 
     config: AuditionConfig
@@ -108,6 +133,7 @@ class BinauralSensorModel:
     provenance: str = ""
     itd_weight: float = 1.0
     ild_weight: float = 1.0
+    fb_weight: float = 0.0
     _cache: OrderedDict = field(default_factory=OrderedDict, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -128,6 +154,10 @@ class BinauralSensorModel:
             if not (isinstance(w, (int, float)) and math.isfinite(w) and w > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {w!r}")
             object.__setattr__(self, name, float(w))
+        w = self.fb_weight
+        if isinstance(w, bool) or not (isinstance(w, (int, float)) and math.isfinite(w) and w >= 0):
+            raise ValueError(f"fb_weight must be a finite number >= 0, got {w!r}")
+        object.__setattr__(self, "fb_weight", float(w))
         if np.any(self.itd_sd_s <= 0) or np.any(self.ild_sd_db <= 0):
             raise ValueError("calibrated standard deviations must be > 0")
         d_az = 2.0 * math.pi / n_az
@@ -174,7 +204,11 @@ class BinauralSensorModel:
         quad = self._ild_w @ (x * x) - 2.0 * (self._ild_a @ x) + self._ild_c @ m  # type: ignore[attr-defined]
         lr_ild = -0.5 * quad + m.sum() * (math.log(2.0 * c.ild_range_db) - _LOG_SQRT_2PI)
         # tempered sum (the bands are not independent): w_itd lr_ITD + w_ild sum_k lr_ILD,k
-        return self.itd_weight * lr_dir[:, :, None] + self.ild_weight * lr_ild.reshape(self.ild_mean_db.shape[:3])
+        lr_ild = lr_ild.reshape(self.ild_mean_db.shape[:3])
+        out = self.itd_weight * lr_dir[:, :, None] + self.ild_weight * lr_ild
+        if self.fb_weight > 0.0:  # + w_fb [log 2 - log(1 + exp(L(pi - theta) - L(theta)))]
+            out = out + self.fb_weight * front_back_term(lr_ild, front_back_mirror(self.azimuth))
+        return out
 
     def capped_log_ratio_table(self, cues: BinauralCues) -> NDArray[np.float64]:
         """:meth:`log_ratio_table` clipped to ``+-config.max_log_ratio``: the evidence every question uses."""
@@ -309,7 +343,8 @@ class BinauralSensorModel:
         """Write the model to an ``.npz`` file (arrays + config JSON)."""
         path = Path(path)
         meta = json.dumps({"format": _FORMAT, "config": self.config.to_dict(), "provenance": self.provenance,
-                           "itd_weight": self.itd_weight, "ild_weight": self.ild_weight})
+                           "itd_weight": self.itd_weight, "ild_weight": self.ild_weight,
+                           "fb_weight": self.fb_weight})
         with path.open("wb") as f:
             np.savez_compressed(f, meta=np.array(meta), **{k: getattr(self, k) for k in self._ARRAYS})
         return path
@@ -333,7 +368,7 @@ class BinauralSensorModel:
             cfg.setdefault("itd_method", "summary")  # files written before the option: the summary ITD
             return cls(config=AuditionConfig.from_dict(cfg), provenance=meta["provenance"],
                        itd_weight=float(meta.get("itd_weight", 1.0)), ild_weight=float(meta.get("ild_weight", 1.0)),
-                       **arrays)
+                       fb_weight=float(meta.get("fb_weight", 0.0)), **arrays)
         except (EOFError, OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile) as exc:
             # empty, truncated or damaged files, missing arrays, bad JSON, a config out of range
             if isinstance(exc, ValueError) and str(path) in str(exc):

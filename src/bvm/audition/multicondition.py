@@ -36,15 +36,15 @@ from scipy.special import logsumexp
 
 from bvm.audition.binaural import BinauralFrontEnd, resample_to
 from bvm.audition.config import AuditionConfig
-from bvm.audition.model import BinauralSensorModel
+from bvm.audition.model import BinauralSensorModel, front_back_mirror, front_back_term
 from bvm.audition.rooms import binaural_room_ir, random_room
 from bvm.audition.synthesis import add_sensor_noise
 from bvm.grid import GridSpec
 from bvm.hrtf import HRIRSet, SphereHead
 from bvm.hrtf.augment import perturb_spectrum, resample_set, scale_head
 
-__all__ = ["ConditionPlan", "CueSamples", "simulate_cues", "cue_tables", "fit_tempering", "calibrate_pool",
-           "site_log_ratios", "TEMPER_GRID"]
+__all__ = ["ConditionPlan", "CueSamples", "simulate_cues", "cue_tables", "fit_tempering", "fit_tempering_fb",
+           "calibrate_pool", "site_log_ratios", "TEMPER_GRID", "FB_GRID"]
 
 #: Measured directions farther than this from a site are not used for it, degrees.
 _SITE_TOL_DEG = 1.01
@@ -53,6 +53,8 @@ _MIN_BAND_BLOCKS = 4
 #: Candidate tempering weights (ITD, ILD) searched by :func:`fit_tempering`.
 TEMPER_GRID = (tuple(float(w) for w in np.geomspace(0.1, 2.0, 14)),
                tuple(float(w) for w in np.geomspace(0.01, 1.0, 21)))
+#: Candidate weights of the ILDs' front-back term searched by :func:`fit_tempering_fb` (0: left out).
+FB_GRID = (0.0,) + tuple(float(w) for w in np.geomspace(0.01, 1.0, 11))
 
 
 @dataclass(frozen=True)
@@ -305,12 +307,96 @@ def fit_tempering(samples: CueSamples, config: AuditionConfig,
     return best
 
 
+def _loho_terms(samples: CueSamples, config: AuditionConfig) -> list[tuple[NDArray[np.float64], ...]]:
+    """Per pool head: its blocks' ITD and ILD log-ratio terms against tables fitted without it, and sites."""
+    heads = np.unique(samples.head)
+    terms = []
+    for h in heads:
+        test = samples.head == h
+        train = samples.subset(~test) if heads.size > 1 else samples
+        lt, ll = site_log_ratios(samples.subset(test), cue_tables(train, config), config)
+        terms.append((lt, ll, samples.site[test]))
+    return terms
+
+
+def _log_score(z: NDArray[np.float64], site: NDArray[np.intp]) -> float:
+    """Summed ``log P(X = true site | Z)`` of the blocks under the softmax of ``z`` over sites."""
+    return float(np.sum(z[np.arange(site.size), site] - logsumexp(z, axis=1)))
+
+
+#: Site errors beyond this count as this in :func:`fit_tempering_fb`'s error criterion, degrees.
+ERROR_CAP_DEG = 30.0
+#: Common scale factors of the weights searched for the log score after the error criterion.
+SCALE_GRID = tuple(float(w) for w in np.geomspace(0.25, 4.0, 17))
+
+
+def fit_tempering_fb(samples: CueSamples, config: AuditionConfig,
+                     grid: tuple[tuple[float, ...], tuple[float, ...]] = TEMPER_GRID,
+                     fb_grid: tuple[float, ...] = FB_GRID, criterion: str = "log_score"
+                     ) -> tuple[float, float, float, float]:
+    """Weights ``(w_itd, w_ild, w_fb)`` and their mean log score (nats per block), with the ILDs'
+    front-back term of :class:`~bvm.audition.model.BinauralSensorModel` (``fb_weight``) in the
+    log-ratio ``z = w_itd lr_ITD + w_ild L(theta) + w_fb [log 2 - log(1 + exp(L(pi - theta) - L(theta)))]``,
+    every block scored leave one head out inside ``samples`` (tables fitted without its head).
+
+    ``criterion="log_score"``: the weights maximise the mean log score ``log P(X = true site | Z)``
+    of the softmax over sites (as :func:`fit_tempering`). ``criterion="error"``: the direction
+    of the weight vector -- which fixes the MAP -- minimises the mean over pool heads of the
+    mean site error ``min(|MAP site - true site|, ERROR_CAP_DEG)`` (the capped error: a
+    front-back flip counts as 30 deg, small lateral errors fully); then its length, a common
+    factor ``s`` on :data:`SCALE_GRID` (which leaves every MAP unchanged), maximises the log score,
+    so that the posterior handed to the map stays calibrated. ``fb_grid`` holding 0 makes the
+    plain tempering one of the candidates.
+    """
+    if criterion not in ("log_score", "error"):
+        raise ValueError(f"criterion must be 'log_score' or 'error', got {criterion!r}")
+    terms = []
+    for lt, ll, site in _loho_terms(samples, config):
+        fb = front_back_term(ll, front_back_mirror(samples.site_azimuth), axis=1)
+        terms.append((lt, ll, fb, site))
+    n_blocks = sum(t[3].size for t in terms)
+    n_sites = samples.site_azimuth.size
+    step_deg = 360.0 / n_sites
+    best = (1.0, 1.0, 0.0, -math.inf, math.inf)
+    for wt in grid[0]:
+        for wl in grid[1]:
+            base = [wt * lt + wl * ll for lt, ll, _, _ in terms]
+            for wf in fb_grid:
+                if criterion == "log_score":
+                    tot = sum(_log_score(z0 + wf * fb if wf else z0, site) for z0, (_, _, fb, site) in zip(base, terms))
+                    if tot / n_blocks > best[3]:
+                        best = (wt, wl, wf, tot / n_blocks, math.inf)
+                else:
+                    errs = []
+                    for z0, (_, _, fb, site) in zip(base, terms):
+                        j = np.argmax(z0 + wf * fb if wf else z0, axis=1)
+                        d = np.abs((j - site + n_sites // 2) % n_sites - n_sites // 2) * step_deg
+                        errs.append(float(np.mean(np.minimum(d, ERROR_CAP_DEG))))
+                    e = float(np.mean(errs))
+                    if e < best[4] - 1e-12:
+                        best = (wt, wl, wf, -math.inf, e)
+    if criterion == "log_score":
+        return best[:4]
+    wt, wl, wf = best[:3]
+    top = (1.0, -math.inf)
+    for sc in SCALE_GRID:
+        tot = sum(_log_score(sc * (wt * lt + wl * ll + wf * fb), site) for lt, ll, fb, site in terms)
+        if tot / n_blocks > top[1]:
+            top = (sc, tot / n_blocks)
+    sc = top[0]
+    return sc * wt, sc * wl, sc * wf, top[1]
+
+
 def calibrate_pool(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple[NDArray[np.float64], float]], *,
                    config: AuditionConfig | None = None, plan: ConditionPlan | None = None,
-                   samples: CueSamples | None = None, progress: bool = False) -> BinauralSensorModel:
+                   samples: CueSamples | None = None, progress: bool = False,
+                   tempering: str = "log_score") -> BinauralSensorModel:
     """A horizontal-plane model learned from ``heads`` x conditions (see the module docstring).
 
     ``samples``: reuse cues from :func:`simulate_cues` (same ``config`` and ``plan``).
+    ``tempering``: ``"log_score"`` (default) fits ``(w_itd, w_ild)`` by :func:`fit_tempering`
+    (``fb_weight = 0``); ``"front_back"`` / ``"front_back_error"`` also fit the weight of the
+    ILDs' front-back term by :func:`fit_tempering_fb` with ``criterion="log_score"`` / ``"error"``.
     """
     from bvm.audition.calibration import _ring_table, sphere_ild_db
 
@@ -320,7 +406,13 @@ def calibrate_pool(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple
         samples = simulate_cues(heads, sounds, config=config, plan=plan, progress=progress)
     if samples.site.size == 0:
         raise ValueError("no block was detected: check the sounds' levels and the plan's SNRs")
-    w_itd, w_ild, score = fit_tempering(samples, config)
+    if tempering not in ("log_score", "front_back", "front_back_error"):
+        raise ValueError(f"tempering must be 'log_score', 'front_back' or 'front_back_error', got {tempering!r}")
+    if tempering != "log_score":
+        w_itd, w_ild, w_fb, score = fit_tempering_fb(
+            samples, config, criterion="error" if tempering == "front_back_error" else "log_score")
+    else:
+        (w_itd, w_ild, score), w_fb = fit_tempering(samples, config), 0.0
     mu_t, sd_t, mu_l, sd_l = cue_tables(samples, config)
     n_az = 360
     az_grid = -math.pi + np.arange(n_az) * (2 * math.pi / n_az)
@@ -343,8 +435,8 @@ def calibrate_pool(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple
     l_sd = np.repeat(base_sd[:, :, None, :], dists.size, axis=2)
     provenance = json.dumps({"source": "multi-condition", "heads": list(samples.head_names),
                              "n_blocks": int(samples.site.size), "n_sounds": len(sounds),
-                             "tempering_log_score": score, "plan": plan.to_dict()})
+                             "tempering": tempering, "tempering_log_score": score, "plan": plan.to_dict()})
     return BinauralSensorModel(config=config, azimuth=az_grid, elevation=el_grid, distance_m=dists,
                                itd_mean_s=t_mu, itd_sd_s=t_sd, ild_mean_db=l_mu, ild_sd_db=l_sd,
                                centre_frequencies_hz=fc, provenance=provenance,
-                               itd_weight=w_itd, ild_weight=w_ild)
+                               itd_weight=w_itd, ild_weight=w_ild, fb_weight=w_fb)
