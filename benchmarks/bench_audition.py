@@ -8,7 +8,11 @@ database (shipped in the ``spatialaudiometrics`` wheel) and the rigid sphere. Ea
 cues are simulated once (:func:`bvm.audition.multicondition.simulate_cues`: augmented head
 variants, anechoic and random shoebox rooms with RT60 0.2-0.6 s, 10-30 dB SNR, the CMU ARCTIC
 "axb" talker and pink noise); the model tested on head H is calibrated on the other four
-(:func:`~bvm.audition.multicondition.calibrate_pool`, tempering fitted inside that pool).
+(:func:`~bvm.audition.multicondition.calibrate_pool`, tempering fitted inside that pool: by
+default ``tempering="front_back_error"``, the ITD, ILD and ILD front-back weights chosen by the
+capped site error, leave one head out inside the pool, then scaled for the log score). The front
+end of calibration and test alike: the block ITD over every loud cell (``itd_cells="loud"``) and
+onset-weighted ILDs (``ild_onset_db=3``); the environment variables below switch each back.
 Test signals: the "aew" talker and ``arctic_a0010`` (never used for calibration), one 0.5 s
 block per trial, every 5 deg of the horizontal plane (2 deg off the sites on the 1-deg QU
 set), anechoic and in random rooms of RT60 0.3 and 0.6 s (image-source model through the
@@ -32,6 +36,7 @@ from __future__ import annotations
 
 import math
 import os
+import pickle
 import time
 
 import numpy as np
@@ -52,6 +57,24 @@ from bvm.hrtf import HRIRSet, SphereHead, load_mit_kemar, load_sofa
 from bvm.hrtf.augment import resample_set, sphere_set
 
 QUICK = os.environ.get("BVM_BENCH_QUICK") == "1"
+#: Optional comma-separated test heads (folds) to run, e.g. ``BVM_BENCH_HEADS="QU KEMAR,MIT KEMAR"``
+#: (all five by default); every fold still calibrates on all the other heads.
+FOLDS = tuple(h.strip() for h in os.environ.get("BVM_BENCH_HEADS", "").split(",") if h.strip())
+#: How the pool models weigh their cues (:func:`bvm.audition.multicondition.calibrate_pool`'s
+#: ``tempering``): ``BVM_BENCH_TEMPERING`` = ``front_back_error`` (default: ITD, ILD and the ILDs'
+#: front-back term, weights chosen by the capped site error leave one head out inside the pool)
+#: or ``log_score`` (the two weights ``(w_itd, w_ild)`` by the log score, the earlier model).
+TEMPERING = os.environ.get("BVM_BENCH_TEMPERING", "front_back_error")
+#: The cells the block ITD sums (:class:`bvm.audition.AuditionConfig`'s ``itd_cells``):
+#: ``BVM_BENCH_ITD_CELLS`` = ``loud`` (default here: every in-band cell of the loud frames) or
+#: ``selected`` (the coherence-selected cells, the library default and the earlier benchmark).
+#: ``BVM_BENCH_ILD_ONSET_DB``: the ILDs' onset weighting (``ild_onset_db``; 3 dB here, 0 = off,
+#: the library default).
+BENCH_CONFIG = AuditionConfig(itd_cells=os.environ.get("BVM_BENCH_ITD_CELLS", "loud"),
+                              ild_onset_db=float(os.environ.get("BVM_BENCH_ILD_ONSET_DB", "3.0")))
+#: ``BVM_BENCH_PARTS``: comma-separated parts of :func:`main` to run (default all):
+#: speed, accuracy, elevation, distance, own, pauses.
+PARTS = tuple(p.strip() for p in os.environ.get("BVM_BENCH_PARTS", "").split(",") if p.strip())
 FS = 16000.0
 CAL_SOUNDS = ("cmu_arctic_us_axb_a0004.wav", "cmu_arctic_us_axb_a0005.wav", "cmu_arctic_us_axb_a0006.wav")
 TEST_SOUNDS = ("cmu_arctic_us_aew_a0001.wav", "cmu_arctic_us_aew_a0002.wav", "cmu_arctic_us_aew_a0003.wav",
@@ -193,11 +216,23 @@ def _sounds(names: tuple[str, ...]) -> list[np.ndarray]:
 
 def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
     heads = _heads()
-    cfg = AuditionConfig()
+    cfg = BENCH_CONFIG
     plan = ConditionPlan(site_step_deg=5.0, block_s=BLOCK_S, head_scales=(1.0,) if QUICK else (0.93, 1.07))
     cal = [(s, FS) for s in _sounds(CAL_SOUNDS)] + [(0.1 * pink_noise(int(PINK_S * FS), PINK_SEED), FS)]
     t0 = time.perf_counter()
-    samples = {k: simulate_cues([h], cal, config=cfg, plan=plan) for k, h in heads.items()}
+    cache = os.environ.get("BVM_BENCH_CUE_CACHE")  # a pickle of the simulated cues (same plan, same front end)
+    key = (cfg.to_dict(), plan.to_dict())  # a cache holds the cues of one front end and one plan
+    samples = None
+    if cache and os.path.exists(cache):
+        with open(cache, "rb") as fh:
+            got = pickle.load(fh)
+        if isinstance(got, tuple) and len(got) == 2 and got[0] == key:
+            samples = got[1]
+    if samples is None:
+        samples = {k: simulate_cues([h], cal, config=cfg, plan=plan) for k, h in heads.items()}
+        if cache:
+            with open(cache, "wb") as fh:
+                pickle.dump((key, samples), fh)
     t_sim = time.perf_counter() - t0
     tests = _sounds(TEST_SOUNDS)
     cal_speech = [s for s, _ in cal[: len(CAL_SOUNDS)]]
@@ -205,9 +240,12 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
     info = {"t_sim_s": t_sim, "n_blocks": {k: int(v.site.size) for k, v in samples.items()}}
     fe_cfg = cfg
     for test_name, test_head in heads.items():
+        if FOLDS and test_name not in FOLDS:
+            continue
         pool = [k for k in heads if k != test_name]
-        model = calibrate_pool([], [], config=cfg, plan=plan, samples=CueSamples.concat([samples[k] for k in pool]))
-        info.setdefault("weights", {})[test_name] = (model.itd_weight, model.ild_weight)
+        model = calibrate_pool([], [], config=cfg, plan=plan, samples=CueSamples.concat([samples[k] for k in pool]),
+                               tempering=TEMPERING)
+        info.setdefault("weights", {})[test_name] = (model.itd_weight, model.ild_weight, model.fb_weight)
         rng = np.random.default_rng(11)
         radius = fit_woodworth_radius([_test_set(heads[k], k) for k in pool], cal_speech, rng)
         info.setdefault("radius_m", {})[test_name] = radius
@@ -241,7 +279,9 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
             for k, (err, lat, fb) in res.items():
                 rows.append((test_name, rt60, snr, k, float(np.median(err)), float(np.percentile(err, 90)),
                              100.0 * float(np.mean(fb)), float(np.median(lat)), len(err)))
+                print("  (progress) " + _row_text(rows[-1]), flush=True)
         stab.append((test_name, *stability(model, t, idx, tests, rng)))
+        print(f"  (progress) stability {test_name}: {tuple(round(v, 2) for v in stab[-1][1:])}", flush=True)
     return rows, stab, info
 
 
@@ -280,11 +320,11 @@ def stability(model, t: HRIRSet, idx: np.ndarray, tests: list[np.ndarray], rng: 
 def own_head() -> tuple[float, float, float, int]:
     """QU calibrated on its own 5-deg sites (augmented, rooms, noise) and tested 2 deg off them at 30 dB."""
     qu = load_sofa(data_path("hrtf", "qu_kemar_3m", "KEMAR_HRTFs_lfcorr.sofa"))
-    cfg = AuditionConfig()
+    cfg = BENCH_CONFIG
     plan = ConditionPlan(block_s=BLOCK_S, head_scales=(1.0,) if QUICK else (0.97, 1.03),
                          spectral_sd_db=0.5, per_direction_sd_db=0.25)
     cal = [(s, FS) for s in _sounds(CAL_SOUNDS)] + [(0.1 * pink_noise(int(PINK_S * FS), PINK_SEED), FS)]
-    model = calibrate_pool([qu], cal, config=cfg, plan=plan)
+    model = calibrate_pool([qu], cal, config=cfg, plan=plan, tempering=TEMPERING)
     t = resample_set(qu, FS)
     idx = _test_directions(t, "QU KEMAR")
     tests = _sounds(TEST_SOUNDS)
@@ -326,13 +366,14 @@ def pause_detection() -> list[tuple[str, float, float, int, int]]:
     x += p_ref * 10 ** (27.0 / 20.0) * np.random.default_rng(13).standard_normal(x.shape)
     n = int(0.2 * FS)
     out = []
-    for label, cfg in (("noise-floor tracker (ours)", AuditionConfig(detection_level_dbfs=-100.0)),
-                       ("fixed -70 dB threshold only", AuditionConfig(detection_level_dbfs=-70.0,
-                                                                     noise_floor_margin_db=-200.0))):
+    for label, cfg, tracked in (("noise-floor tracker (ours)", AuditionConfig(detection_level_dbfs=-100.0), True),
+                                ("fixed -70 dB threshold only", AuditionConfig(detection_level_dbfs=-70.0), False)):
         fe = BinauralFrontEnd(cfg)
         det_pause, det_talk = [], []
         for b in range(x.shape[1] // n):
-            d = fe.process(x[:, b * n: (b + 1) * n], FS).detected
+            blk = x[:, b * n: (b + 1) * n]
+            # the fixed threshold: the block judged without a tracked floor (aggregate's default)
+            d = fe.process(blk, FS).detected if tracked else fe.aggregate(fe.frames(blk, FS)).detected
             seg = on[b * n: (b + 1) * n]
             if not seg.any():
                 det_pause.append(d)
@@ -432,7 +473,7 @@ def speed() -> list[tuple]:
     dur = 2.0 if QUICK else 5.0
     rng = np.random.default_rng(3)
     x = 0.1 * rng.standard_normal((2, int(dur * fs)))
-    fe = BinauralFrontEnd(AuditionConfig())
+    fe = BinauralFrontEnd(BENCH_CONFIG)
     fe.process(x[:, :4410], fs)  # compile / load kernels
     n = 3 if QUICK else 7
     t_ours = _median_time(lambda: (fe.reset(), fe.process(x, fs)), n)
@@ -490,37 +531,58 @@ def speed() -> list[tuple]:
     return rows
 
 
+def _row_text(r: tuple) -> str:
+    head, rt, snr, k, med, p90, fb, lat, n = r
+    return f"| {head} | {rt:.1f} | {snr:.0f} | {k} | {med:.1f} | {p90:.1f} | {fb:.1f} | {lat:.2f} | {n} |"
+
+
+def _part(name: str) -> bool:
+    return not PARTS or name in PARTS
+
+
 def main() -> None:
     print(f"bvm binaural audition benchmark{' (quick)' if QUICK else ''}; times are median CPU time "
-          "of one thread (time.process_time)")
-    rows = speed()
-    print("\n| speed | ours | baseline (SciPy / direct NumPy) | ratio |\n|---|---|---|---|")
-    for r in rows:
-        print("| " + " | ".join(r) + " |")
+          f"of one thread (time.process_time); itd_cells={BENCH_CONFIG.itd_cells}, "
+          f"ild_onset_db={BENCH_CONFIG.ild_onset_db}, pool tempering {TEMPERING}")
+    if _part("speed"):
+        rows = speed()
+        print("\n| speed | ours | baseline (SciPy / direct NumPy) | ratio |\n|---|---|---|---|")
+        for r in rows:
+            print("| " + " | ".join(r) + " |", flush=True)
+    if _part("accuracy"):
+        _accuracy()
+    if _part("elevation"):
+        el_med, el_p90, az_med, n = elevation_accuracy()
+        print(f"\nMIT KEMAR held-out directions (single-head calibrate(), 30 dB, n={n}): elevation error median "
+              f"{el_med:.1f} deg, p90 {el_p90:.1f} deg; azimuth median {az_med:.1f} deg (|elev| < 60)")
+    if _part("distance"):
+        d_med, d_p90, d_base, n = distance_accuracy()
+        print(f"sphere model distance in 1-2.5 m (30 dB, n={n}): |error| median {d_med:.2f} m, p90 {d_p90:.2f} m "
+              f"(always guessing the geometric middle: {d_base:.2f} m)")
+    if _part("own"):
+        med, p90, fb, n = own_head()
+        print(f"\nown head (QU calibrated on its 5-deg sites, tested 2 deg off, 30 dB anechoic, n={n}): "
+              f"median {med:.2f} deg, p90 {p90:.1f} deg, front-back {fb:.1f} %", flush=True)
+    if _part("pauses"):
+        print("\n| detector | pause blocks detected % | speech blocks detected % | pause / speech blocks |\n"
+              "|---|---|---|---|")
+        for label, p, q, n_p, n_t in pause_detection():
+            print(f"| {label} | {p:.1f} | {q:.1f} | {n_p} / {n_t} |", flush=True)
+
+
+def _accuracy() -> None:
     acc, stab, info = leave_one_head_out()
     print(f"\nleave one head out: cues simulated in {info['t_sim_s']:.0f} s, blocks per head {info['n_blocks']}; "
-          f"tempering (w_itd, w_ild) per test head {{k: tuple(round(w, 3) for w in v) for k, v in info['weights'].items()}}; "
-          f"Woodworth radius fitted on the other heads {{k: round(v * 100, 2) for k, v in info['radius_m'].items()}} cm")
+          f"tempering {TEMPERING} (w_itd, w_ild, w_fb) per test head { {k: tuple(round(w, 3) for w in v) for k, v in info['weights'].items()} }; "
+          f"Woodworth radius fitted on the other heads { {k: round(v * 100, 2) for k, v in info['radius_m'].items()} } cm")
     print("\n| test head (not calibrated on) | RT60 s | SNR dB | method | median az err deg | p90 az err deg | "
           "front-back % | median lateral err deg | trials |\n|---|---|---|---|---|---|---|---|---|")
-    for head, rt, snr, k, med, p90, fb, lat, n in acc:
-        print(f"| {head} | {rt:.1f} | {snr:.0f} | {k} | {med:.1f} | {p90:.1f} | {fb:.1f} | {lat:.2f} | {n} |")
+    for r in acc:
+        print(_row_text(r))
     print("\n| test head | consecutive-block change, per block (deg) | tracked (deg) | median error per block | "
           "tracked | block pairs |\n|---|---|---|---|---|---|")
     for head, d_raw, d_trk, e_raw, e_trk, n in stab:
-        print(f"| {head} | {d_raw:.1f} | {d_trk:.1f} | {e_raw:.1f} | {e_trk:.1f} | {n} |")
-    el_med, el_p90, az_med, n = elevation_accuracy()
-    print(f"\nMIT KEMAR held-out directions (single-head calibrate(), 30 dB, n={n}): elevation error median "
-          f"{el_med:.1f} deg, p90 {el_p90:.1f} deg; azimuth median {az_med:.1f} deg (|elev| < 60)")
-    d_med, d_p90, d_base, n = distance_accuracy()
-    print(f"sphere model distance in 1-2.5 m (30 dB, n={n}): |error| median {d_med:.2f} m, p90 {d_p90:.2f} m "
-          f"(always guessing the geometric middle: {d_base:.2f} m)")
-    med, p90, fb, n = own_head()
-    print(f"\nown head (QU calibrated on its 5-deg sites, tested 2 deg off, 30 dB anechoic, n={n}): "
-          f"median {med:.2f} deg, p90 {p90:.1f} deg, front-back {fb:.1f} %")
-    print("\n| detector | pause blocks detected % | speech blocks detected % | pause / speech blocks |\n|---|---|---|---|")
-    for label, p, q, n_p, n_t in pause_detection():
-        print(f"| {label} | {p:.1f} | {q:.1f} | {n_p} / {n_t} |")
+        print(f"| {head} | {d_raw:.1f} | {d_trk:.1f} | {e_raw:.1f} | {e_trk:.1f} | {n} |", flush=True)
 
 
 if __name__ == "__main__":
