@@ -60,6 +60,9 @@ QUICK = os.environ.get("BVM_BENCH_QUICK") == "1"
 #: Optional comma-separated test heads (folds) to run, e.g. ``BVM_BENCH_HEADS="QU KEMAR,MIT KEMAR"``
 #: (all five by default); every fold still calibrates on all the other heads.
 FOLDS = tuple(h.strip() for h in os.environ.get("BVM_BENCH_HEADS", "").split(",") if h.strip())
+#: ``BVM_BENCH_POOL_EXCLUDE``: comma-separated heads that are only ever test heads, never in a
+#: calibration pool (e.g. ``sphere``: no pinnae, so its front-back cues contradict the real heads').
+POOL_EXCLUDE = tuple(h.strip() for h in os.environ.get("BVM_BENCH_POOL_EXCLUDE", "").split(",") if h.strip())
 #: How the pool models weigh their cues (:func:`bvm.audition.multicondition.calibrate_pool`'s
 #: ``tempering``): ``BVM_BENCH_TEMPERING`` = ``front_back_error`` (default: ITD, ILD and the ILDs'
 #: front-back term, weights chosen by the capped site error leave one head out inside the pool)
@@ -242,7 +245,7 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
     for test_name, test_head in heads.items():
         if FOLDS and test_name not in FOLDS:
             continue
-        pool = [k for k in heads if k != test_name]
+        pool = [k for k in heads if k != test_name and k not in POOL_EXCLUDE]
         model = calibrate_pool([], [], config=cfg, plan=plan, samples=CueSamples.concat([samples[k] for k in pool]),
                                tempering=TEMPERING)
         info.setdefault("weights", {})[test_name] = (model.itd_weight, model.ild_weight, model.fb_weight)
