@@ -32,13 +32,35 @@ ValueError: C.on must be true or false, got 'false' (str)
 from __future__ import annotations
 
 import dataclasses
+import json
 import numbers
 import types
 import typing
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
-__all__ = ["checked_kwargs", "checked_value"]
+__all__ = ["checked_kwargs", "checked_value", "read_format_json"]
+
+
+def read_format_json(path: str | Path, *, fmt: str, what: str, remedy: str) -> dict[str, Any]:
+    """The JSON object of a file whose ``"format"`` must be ``fmt``; errors name the file.
+
+    ``what`` names the kind of file in the messages (e.g. ``"calibration"``), ``remedy`` says how
+    to write a good one. Raises ``FileNotFoundError`` for a missing file and ``ValueError`` for a
+    file that is not JSON or not of the format.
+    """
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{p}: no such {what} file") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{p}: not a JSON {what} file ({exc})") from None
+    if not isinstance(d, dict) or d.get("format") != fmt:
+        found = d.get("format") if isinstance(d, dict) else None
+        raise ValueError(f"{p}: not a {fmt} file (format {found!r}); {remedy}")
+    return d
 
 
 def _describe(value: Any) -> str:

@@ -287,13 +287,7 @@ def fit_tempering(samples: CueSamples, config: AuditionConfig,
     The score of a block is ``log P(X = true site | Z)`` under the softmax over sites of the
     tempered log-ratio; the weights maximise its mean over blocks, searched on ``grid``.
     """
-    heads = np.unique(samples.head)
-    terms = []
-    for h in heads:
-        test = samples.head == h
-        train = samples.subset(~test) if heads.size > 1 else samples
-        lt, ll = site_log_ratios(samples.subset(test), cue_tables(train, config), config)
-        terms.append((lt, ll, samples.site[test]))
+    terms = _loho_terms(samples, config)
     best = (1.0, 1.0, -math.inf)
     for wt in grid[0]:
         for wl in grid[1]:

@@ -48,6 +48,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from bvm._config_io import read_format_json
 from bvm.vision.camera import StereoCamera
 from bvm.vision.chessboard import (
     MAX_HALF_WINDOW_PX,
@@ -313,16 +314,8 @@ def load_stereo_calibration(path: str | Path) -> StereoCalibration:
     ``load_stereo_calibration(p).vision_model(spec)`` the sensor model with its ``sigma_min``.
     """
     p = Path(path)
-    try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{p}: no such calibration file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{p}: not a JSON calibration file ({exc})") from None
-    if not isinstance(d, dict) or d.get("format") != CALIBRATION_FORMAT:
-        found = d.get("format") if isinstance(d, dict) else None
-        raise ValueError(f"{p}: not a {CALIBRATION_FORMAT} file (format {found!r}); "
-                         "re-run bvm calibrate-stereo to write one")
+    d = read_format_json(p, fmt=CALIBRATION_FORMAT, what="calibration",
+                         remedy="re-run bvm calibrate-stereo to write one")
     try:
         return StereoCalibration.from_dict(d["calibration"])
     except (KeyError, TypeError, ValueError) as exc:

@@ -53,6 +53,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from bvm._config_io import read_format_json
 from bvm.geometry import is_rotation
 from bvm.vision.chessboard import chessboard_object_points, detect_board_corners
 
@@ -196,14 +197,8 @@ def load_imu_camera_calibration(path: str | Path) -> NDArray[np.float64]:
     rest (per-pose residuals, warnings, options) documents how it was obtained.
     """
     p = Path(path)
-    try:
-        d = json.loads(p.read_text())
-    except FileNotFoundError:
-        raise FileNotFoundError(f"{p}: no such IMU-camera calibration file") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"{p}: not a JSON file ({exc})") from None
-    if not isinstance(d, dict) or d.get("format") != IMU_CAMERA_FORMAT:
-        raise ValueError(f"{p}: not a {IMU_CAMERA_FORMAT} file; write one with bvm calibrate-imu-camera")
+    d = read_format_json(p, fmt=IMU_CAMERA_FORMAT, what="IMU-camera calibration",
+                         remedy="write one with bvm calibrate-imu-camera")
     try:
         R = np.asarray(d["R_head_imu"], dtype=np.float64)
     except (KeyError, TypeError, ValueError):
