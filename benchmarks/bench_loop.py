@@ -24,7 +24,11 @@ run between map steps), and baselines measured in the same run:
   (``backend="numpy"``), i.e. the speed-up of the Numba kernels the loop uses;
 - ``state copy``: one ``np.copyto`` of the filter state (112 B per cell moved), a memory
   floor that scales with the machine's load the same way, so ``overhead / copy`` can be
-  compared across runs on a busy shared machine.
+  compared across runs on a busy shared machine;
+- ``explain_away="off"``: the loop without vision's explaining away of audition
+  (:mod:`bvm.loop.evidence`), so the difference is what the ledger costs per step; and the
+  ledger alone (``explain`` + ``take_back``) with an auditory likelihood informative in every
+  cell, as the binaural model's is (the scripted one raises a single column).
 """
 
 from __future__ import annotations
@@ -49,6 +53,7 @@ from bvm.loop import (
     PerceptionLoop,
     ReplaySource,
 )
+from bvm.loop.evidence import AuditoryLedger
 from bvm.map import BVM
 
 QUICK = os.environ.get("BVM_BENCH_QUICK", "") not in ("", "0")
@@ -119,12 +124,12 @@ def _schedules(spec: GridSpec, n: int, rng: np.random.Generator):
     return vis, aud
 
 
-def _bench_loop(spec: GridSpec, *, cold: bool = False) -> dict[str, float]:
+def _bench_loop(spec: GridSpec, *, cold: bool = False, explain_away: str = "vision") -> dict[str, float]:
     rng = np.random.default_rng(SEED)
     clock = _FlushingClock() if cold else FakeClock()
     vis, aud = _schedules(spec, N_WARMUP + N_STEPS, rng)
     loop = PerceptionLoop(
-        spec, config=LoopConfig(rate_hz=RATE_HZ, egomotion=False), map=BVM(spec),
+        spec, config=LoopConfig(rate_hz=RATE_HZ, egomotion=False, explain_away=explain_away), map=BVM(spec),
         vision=ReplaySource(vis, clock=clock), audition=ReplaySource(aud, clock=clock),
         head=_Head(), clock=clock, exploration=ExplorationConfig(),
     )
@@ -175,6 +180,25 @@ def _bench_direct(spec: GridSpec, variant: str, repeats: int) -> float:
     return statistics.median(times)
 
 
+def _bench_ledger(spec: GridSpec, repeats: int) -> float:
+    """Median seconds of the ledger's work per step: one auditory likelihood informative in every
+    cell through ``explain``, one vision frame through ``take_back``."""
+    rng = np.random.default_rng(SEED)
+    aud = np.ones((2, *spec.shape), dtype=np.float32)
+    aud[1] = rng.uniform(0.5, 3.0, size=spec.shape)
+    vis = _vision_likelihood(spec, rng, 0.0)
+    bvm = BVM(spec)
+    ledger = AuditoryLedger(spec.shape)
+    times = []
+    for r in range(repeats + 1):
+        t0 = time.perf_counter()
+        ledger.explain([aud])
+        ledger.take_back([vis], bvm.state)
+        if r:
+            times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
 def _bench_copy(spec: GridSpec, repeats: int) -> float:
     src = np.array(BVM(spec).state)
     dst = np.empty_like(src)
@@ -197,6 +221,8 @@ def main() -> None:
     separate = _bench_direct(spec, "separate", N_STEPS)
     ref = _bench_direct(spec, "numpy", NUMPY_REPEATS)
     copy = _bench_copy(spec, N_STEPS)
+    no_ledger = _bench_loop(spec, explain_away="off")
+    ledger = _bench_ledger(spec, N_STEPS)
     print(f"{'stage':<18}{'warm':>9}{'cold':>9}")
     for s in STAGES:
         note = "  (sensor front end, excluded)" if s in ("vision", "audition") else ""
@@ -213,7 +239,8 @@ def main() -> None:
     print(f"{'variant':<34}{'ms/step':>9}{'steps/s':>9}{'ratio':>9}")
     rows = (("loop (overhead, warm)", loop["overhead"]), ("bare core, Numba (baseline)", bare),
             ("bare core, metrics as 2nd pass", separate), ("numpy reference paths", ref),
-            ("state copy (memory floor)", copy))
+            ("state copy (memory floor)", copy), ("loop, explain_away='off'", no_ledger["overhead"]),
+            ("ledger alone, dense audio", ledger))
     for name, sec in rows:
         print(f"{name:<34}{1e3 * sec:9.2f}{1.0 / sec:9.1f}{sec / bare:9.2f}")
     print("ratio = time / bare-core time measured in this run; "

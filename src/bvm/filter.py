@@ -45,10 +45,13 @@ __all__ = [
     "prepare_likelihood",
     "predict",
     "update",
+    "revise_occupancy",
     "step",
     "occupancy",
     "velocity",
     "entropy",
+    "entropy_at",
+    "kl_at",
     "entropy_gradient",
     "kl_divergence",
     "information_gain",
@@ -448,6 +451,50 @@ def update(state: NDArray, *likelihoods: NDArray, config: FilterConfig | None = 
     return out
 
 
+def revise_occupancy(state: NDArray, cells: NDArray, occupancy: NDArray, *,
+                     out: NDArray | None = None) -> NDArray[np.float32]:
+    """Set ``P(O = 1)`` of the cells at the flat indices ``cells`` ``(N,)`` (into ``spec.shape``, no
+    repeats) to ``occupancy`` ``(N,)``, keeping each cell's velocity belief (eq. 9b):
+    ``P(O = o, V = v) <- P'(o) P(V = v)``. Not a sensor update: it takes evidence back (the
+    loop's explaining away, :mod:`bvm.loop.evidence`), so the cell's occupancy and velocity are
+    left independent, as in the initial state, rather than the velocity belief of a hypothesis
+    the evidence had all but ruled out being revived with it. The cost is ``O(N)`` past the
+    checks. ``out`` may be ``state`` itself (in place).
+    """
+    checked = validate_state(state)
+    cells, p = _check_cells(cells, occupancy, checked[0, 0].size)
+    out = _output(out, checked.shape)
+    if out is not state:
+        out[...] = checked
+    _revise_occupancy_inplace(out, cells, p)
+    return out
+
+
+def _check_cells(cells: NDArray, occupancy: NDArray, n_cells: int) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
+    cells = np.asarray(cells)
+    if cells.ndim != 1 or not (cells.size == 0 or np.issubdtype(cells.dtype, np.integer)):
+        raise ValueError(f"cells must be a 1-D array of flat cell indices, got {cells.dtype} {cells.shape}")
+    cells = cells.astype(np.intp)
+    if cells.size and (cells.min() < 0 or cells.max() >= n_cells):
+        raise ValueError(f"cells must index the {n_cells} cells of the grid, got {cells.min()}..{cells.max()}")
+    if np.unique(cells).size != cells.size:
+        raise ValueError("cells must not repeat")
+    p = np.asarray(occupancy, dtype=np.float64)
+    if p.shape != cells.shape or not np.all((p > 0) & (p < 1)):
+        raise ValueError(f"occupancy must be probabilities in (0, 1) of shape {cells.shape}, got shape {p.shape}")
+    return cells, p
+
+
+def _revise_occupancy_inplace(state: NDArray[np.float32], cells: NDArray[np.intp], p: NDArray[np.float64]) -> None:
+    if cells.size == 0:
+        return
+    flat = state.reshape(2, N_VELOCITIES, -1)
+    v = flat[:, :, cells].astype(np.float64).sum(axis=0)  # eq. (9b): P(V = v), (7, N)
+    v /= v.sum(axis=0)
+    flat[0][:, cells] = ((1.0 - p) * v).astype(np.float32)
+    flat[1][:, cells] = (p * v).astype(np.float32)
+
+
 def step(state: NDArray, spec: GridSpec, *likelihoods: NDArray, config: FilterConfig | None = None,
          out: NDArray | None = None, backend: str = "numba") -> NDArray[np.float32]:
     """``update(predict(state), *likelihoods)``; the Numba path fuses both in one pass."""
@@ -489,6 +536,21 @@ def entropy(state: NDArray, *, out: NDArray | None = None, backend: str = "numba
     else:
         _kernels.entropy_kernel(state.reshape(-1), out.reshape(-1), out.size)
     return out
+
+
+def entropy_at(state: NDArray, cells: NDArray) -> NDArray[np.float32]:
+    """Eq. (12) at the flat cell indices ``cells`` ``(N,)`` only: ``(N,)`` nats (the map's own state, unchecked)."""
+    p = np.asarray(state).reshape(2 * N_VELOCITIES, -1)[:, np.asarray(cells, dtype=np.intp)].astype(np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (-np.where(p > 0, p * np.log(p), 0.0).sum(axis=0)).astype(np.float32)
+
+
+def kl_at(new: NDArray, old: NDArray, cells: NDArray) -> NDArray[np.float64]:
+    """:func:`kl_divergence` at the flat cell indices ``cells`` ``(N,)`` only: ``(N,)`` nats (unchecked states)."""
+    idx = np.asarray(cells, dtype=np.intp)
+    p = np.asarray(new).reshape(2 * N_VELOCITIES, -1)[:, idx].astype(np.float64)
+    q = np.asarray(old).reshape(2 * N_VELOCITIES, -1)[:, idx].astype(np.float64)
+    return np.maximum((p * (np.log(p) - np.log(q))).sum(axis=0), 0.0)
 
 
 def entropy_gradient(H: NDArray, spec: GridSpec, *, out: NDArray | None = None,

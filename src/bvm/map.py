@@ -178,6 +178,17 @@ class BVM:
         self._front, self._scratch = self._scratch, self._front
         return self._diagnostics(len(likelihoods), n_informative, None, information_gain, t0)
 
+    def revise_occupancy(self, cells: NDArray, occupancy: NDArray) -> float:
+        """Set ``P(O = 1)`` of the flat cell indices ``cells`` ``(N,)`` to ``occupancy`` ``(N,)``, keeping
+        their velocity beliefs (:func:`bvm.filter.revise_occupancy`), in place; the cost is ``O(N)``.
+        Returns how much it changed the summed ``KL(state now || state before the last predict)``
+        of those cells (nats), so that a caller can keep the step's information gain whole.
+        Bad input raises ValueError before anything changes."""
+        cells, p = bof._check_cells(cells, occupancy, self._front[0, 0].size)
+        before = bof.kl_at(self._front, self._back, cells).sum()
+        bof._revise_occupancy_inplace(self._front, cells, p)
+        return float(bof.kl_at(self._front, self._back, cells).sum() - before)
+
     def step(self, *likelihoods: NDArray, information_gain: bool = False,
              entropy_out: NDArray | None = None) -> UpdateDiagnostics:
         """Predict then update in one fused pass (same result as ``predict(); update(...)``).

@@ -36,7 +36,7 @@ EQUATION_SETS = ("bvm", "printed")
 #: ``LoopConfig`` fields that the experiment sets from its own fields (loop field -> experiment field).
 LOOP_FIELDS_SET_BY_EXPERIMENT: dict[str, str] = {
     "rate_hz": "rate_hz", "modalities": "modality", "egomotion": "egomotion",
-    "min_fixation_s": "min_fixation_s", "occlusion_prior": "equations",
+    "min_fixation_s": "min_fixation_s", "occlusion_prior": "equations", "explain_away": "equations",
 }
 
 
@@ -79,7 +79,8 @@ class ExperimentConfig:
         :data:`EQUATION_SETS`. ``"printed"`` runs eq. 5 with a uniform velocity prior and the
         marginal prediction, Fig. 6 with the broad density for "no source" and no elevation
         limit, eq. 10 with one ``sigma_min`` at every distance and the occlusion model with its
-        fixed prior ``u`` for every cell (the comparison baseline of ``benchmarks/bench_memory.py``).
+        fixed prior ``u`` for every cell and audition's evidence kept where vision ranges a surface
+        (``explain_away="off"``; the comparison baseline of ``benchmarks/bench_memory.py``).
     filter : FilterConfig or None
         The Bayesian Occupancy Filter's parameters; None: the equation set's (``FilterConfig()``,
         the still velocity prior and joint prediction chosen by measurement, or
@@ -173,7 +174,8 @@ class ExperimentConfig:
         """The loop's options as used: :attr:`loop` with the fields this config sets itself."""
         return replace(LoopConfig() if self.loop is None else self.loop, rate_hz=self.rate_hz,
                        modalities=self.modalities, egomotion=self.egomotion, min_fixation_s=self.min_fixation_s,
-                       occlusion_prior="fixed" if self.equations == "printed" else "map")
+                       occlusion_prior="fixed" if self.equations == "printed" else "map",
+                       explain_away="off" if self.equations == "printed" else "vision")
 
     @property
     def n_steps(self) -> int:

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 from bvm._config_io import checked_kwargs
 
-__all__ = ["LoopConfig", "MODALITIES", "FUSE_MODES", "GAZE_MODES", "OCCLUSION_PRIORS"]
+__all__ = ["LoopConfig", "MODALITIES", "FUSE_MODES", "GAZE_MODES", "OCCLUSION_PRIORS", "EXPLAIN_AWAY"]
 
 #: Modalities that contribute likelihoods (the inertial stream is ``egomotion``).
 MODALITIES = ("vision", "audition")
@@ -26,6 +26,10 @@ GAZE_MODES = ("explore", "entropy", "fixed")
 #: ``"map"``: the vision model integrates the occluding / occluded cells of each ray over the
 #: map's current occupancy; ``"fixed"``: over the model's constant prior (Yguel et al.).
 OCCLUSION_PRIORS = ("map", "fixed")
+#: ``"vision"``: a surface vision ranges in a direction explains audition's evidence there, which
+#: the loop takes back from the column's other cells (:mod:`bvm.loop.evidence`); ``"off"``: the
+#: cells keep every block's evidence (the paper's independent cells).
+EXPLAIN_AWAY = ("vision", "off")
 
 
 @dataclass(frozen=True)
@@ -57,6 +61,9 @@ class LoopConfig:
         last command for its travel time plus this (see :mod:`bvm.loop.attention`).
     occlusion_prior : {"map", "fixed"}
         Prior occupancy of the other cells along a stereo ray (:data:`OCCLUSION_PRIORS`).
+    explain_away : {"vision", "off"}
+        Whether vision's ranged surfaces explain audition's evidence away from the other cells
+        of their directions (:data:`EXPLAIN_AWAY`, :mod:`bvm.loop.evidence`).
     """
 
     rate_hz: float = 10.0
@@ -70,6 +77,7 @@ class LoopConfig:
     inhibition_s: float = 5.0
     min_fixation_s: float = 0.0
     occlusion_prior: str = "map"
+    explain_away: str = "vision"
 
     def __post_init__(self) -> None:
         rate = float(self.rate_hz)
@@ -84,7 +92,8 @@ class LoopConfig:
         object.__setattr__(self, "modalities", tuple(m for m in MODALITIES if m in mods))
         if not isinstance(self.egomotion, bool):
             raise TypeError(f"egomotion must be True or False, got {self.egomotion!r}")
-        for name, allowed in (("fuse", FUSE_MODES), ("gaze", GAZE_MODES), ("occlusion_prior", OCCLUSION_PRIORS)):
+        for name, allowed in (("fuse", FUSE_MODES), ("gaze", GAZE_MODES), ("occlusion_prior", OCCLUSION_PRIORS),
+                              ("explain_away", EXPLAIN_AWAY)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         for name in ("max_age_s", "inhibition_s"):

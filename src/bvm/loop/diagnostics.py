@@ -82,6 +82,9 @@ class StepDiagnostics:
     target_index : tuple of int
         The entropy policy's winning cell ``(rho, theta, phi)`` (``(-1, -1, -1)`` when the gaze is fixed).
     timings : StageTimings
+    retracted_cells : int
+        Cells whose auditory evidence this step took back because vision ranged a surface in
+        their direction (``LoopConfig.explain_away``, :mod:`bvm.loop.evidence`).
     """
 
     step: int
@@ -99,6 +102,7 @@ class StepDiagnostics:
     gaze_source: str
     target_index: tuple[int, int, int]
     timings: StageTimings
+    retracted_cells: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

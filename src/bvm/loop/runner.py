@@ -25,6 +25,9 @@ time of the first step), in this order:
    and the state before the prediction (after the rotation, which relabels cells and adds
    no information), as :func:`bvm.exploration.information_gain`. One pass matters: the
    two states (36 MB on the paper grid) are read from memory once, not twice.
+   With ``explain_away="vision"`` the surfaces the step's vision frames range then explain
+   audition's evidence away from the other cells of their directions (their occupancy revised,
+   :mod:`bvm.loop.evidence`), whose entropy is recomputed and whose change enters the gain.
 5. *span*: :class:`bvm.exploration.ExplorationSpan` marks the directions the likelihoods inform
    (the accumulated span) and measures the retained span of the new state (the directions
    the map is still sure about).
@@ -62,6 +65,7 @@ from bvm.grid import GridSpec
 from bvm.loop.attention import AttentionMemory, arbitrate, auditory_interest
 from bvm.loop.config import LoopConfig
 from bvm.loop.diagnostics import RunResult, StageTimings, StepDiagnostics
+from bvm.loop.evidence import AuditoryLedger
 from bvm.loop.interfaces import (
     AudioSource,
     AuditionModel,
@@ -90,7 +94,10 @@ class OccupancyMap(Protocol):
     ``step`` and ``predict`` take ``information_gain=True, entropy_out=H``: they write the
     new state's entropy (eq. 12) into ``H`` and return diagnostics whose
     ``information_gain`` is the mean KL over the changed cells between the new state and
-    the state before the prediction.
+    the state before the prediction. ``rotate`` returns the whole-cell index shifts it applied
+    ``(d_theta, d_phi)`` (:meth:`bvm.map.BVM.rotate`); ``revise_occupancy`` sets the occupancy of a
+    few flat cell indices, keeping their velocity beliefs, and returns the change of their summed
+    KL from the state before the prediction (:meth:`bvm.map.BVM.revise_occupancy`).
     """
 
     spec: GridSpec
@@ -105,7 +112,9 @@ class OccupancyMap(Protocol):
         entropy_out: NDArray[np.float32] | None = ...,
     ) -> Any: ...
 
-    def rotate(self, d_theta: float, d_phi: float) -> Any: ...
+    def rotate(self, d_theta: float, d_phi: float) -> tuple[int, int]: ...
+
+    def revise_occupancy(self, cells: NDArray[np.intp], occupancy: NDArray[np.floating]) -> float: ...
 
 
 _STILL_HEAD = HeadPose(0.0, 0.0)
@@ -187,7 +196,11 @@ class PerceptionLoop:
         self.memory = AttentionMemory()
         self.diagnostics: list[StepDiagnostics] = []
         self.t0: float | None = None
+        self._step_occupancy: NDArray[np.float32] | None = None
         self._reachable = reachable_columns(spec, self.exploration)
+        # audition's evidence per cell, for vision's ranging to explain away (bvm.loop.evidence)
+        explains = self.config.explain_away == "vision" and set(self.config.modalities) == {"vision", "audition"}
+        self.ledger = AuditoryLedger(spec.shape) if explains else None
         self._H = np.empty(spec.shape, dtype=np.float32)
         self._grad = np.empty((3, *spec.shape), dtype=np.float32)
 
@@ -201,6 +214,12 @@ class PerceptionLoop:
         self.buffers[name].push(readings)
         return self.buffers[name].take(t_k)
 
+    def _occupancy(self) -> NDArray[np.float32]:
+        """The map's P(O=1) before this step's update (computed once per step)."""
+        if self._step_occupancy is None:
+            self._step_occupancy = bof.occupancy(self.map.state)
+        return self._step_occupancy
+
     def _likelihoods(
         self, name: str, frames: list[Any], pose: HeadPose
     ) -> tuple[list[NDArray[np.float32]], AuditoryInterest | None]:
@@ -208,7 +227,6 @@ class PerceptionLoop:
             frames = frames[-1:]
         liks: list[NDArray[np.float32]] = []
         interest: AuditoryInterest | None = None
-        occupancy = None  # the map's belief, the vision model's occlusion prior (computed once)
         for i, fr in enumerate(frames):
             newest = i == len(frames) - 1
             if isinstance(fr, LikelihoodFrame):
@@ -220,8 +238,7 @@ class PerceptionLoop:
             if name == "vision" and isinstance(fr, StereoFrame):
                 if self.vision_model is None:
                     raise ValueError("raw StereoFrame readings need a vision_model")
-                if occupancy is None and self.config.occlusion_prior == "map":
-                    occupancy = bof.occupancy(self.map.state)
+                occupancy = self._occupancy() if self.config.occlusion_prior == "map" else None
                 liks.append(self.vision_model.likelihood(fr.disparity, fr.confidence, R_EH=R, occupancy=occupancy))
             elif name == "audition" and isinstance(fr, BinauralFrame):
                 if self.audition_model is None:
@@ -246,6 +263,7 @@ class PerceptionLoop:
         tm: dict[str, float] = {}
         c0 = time.perf_counter()
 
+        self._step_occupancy = None
         pose = self.head.pose() if self.head is not None else _STILL_HEAD
         vis, vis_stale = self._due("vision", self.vision, t_k, "vision" in cfg.modalities)
         aud, aud_stale = self._due("audition", self.audition, t_k, "audition" in cfg.modalities)
@@ -258,7 +276,9 @@ class PerceptionLoop:
             d_theta, d_phi = self.egomotion.increment(imu, R_EH=pose.R_EH)
             rotation = (float(d_theta), float(d_phi))
             if rotation != (0.0, 0.0):
-                self.map.rotate(*rotation)
+                shifts = self.map.rotate(*rotation)
+                if self.ledger is not None:
+                    self.ledger.shift(*shifts, theta_wraps=self.spec.theta_wraps)
         c2 = time.perf_counter()
         tm["rotate"] = c2 - c1
 
@@ -267,6 +287,8 @@ class PerceptionLoop:
         tm["vision"] = c3 - c2
         aud_liks, interest = self._likelihoods("audition", aud, pose)
         c4 = time.perf_counter()
+        if self.ledger is not None:  # what vision found explains part of what is heard
+            aud_liks = self.ledger.explain(aud_liks)
         tm["audition"] = c4 - c3
 
         # Prediction (eq. 5) and update with the product of the likelihoods (eqs. 6-8), fused,
@@ -276,6 +298,18 @@ class PerceptionLoop:
             filtered = self.map.step(*liks, information_gain=True, entropy_out=self._H)
         else:
             filtered = self.map.predict(information_gain=True, entropy_out=self._H)
+        n_retracted = 0
+        gain = float(filtered.information_gain)
+        if self.ledger is not None and vis_liks:
+            # vision's ranged surfaces explain audition's evidence away (bvm.loop.evidence): the
+            # cells concerned fall to the log-odds l - r, and their entropy is computed anew
+            cells, p = self.ledger.take_back(vis_liks, self.map.state)
+            if cells.size:
+                d_kl = self.map.revise_occupancy(cells, p)
+                self._H.reshape(-1)[cells] = bof.entropy_at(self.map.state, cells)
+                n_retracted = int(cells.size)
+                if filtered.n_changed_cells:  # the step's gain includes the revision (same cells changed)
+                    gain += d_kl / filtered.n_changed_cells
         c5 = time.perf_counter()
         tm["filter"] = c5 - c4
 
@@ -316,7 +350,7 @@ class PerceptionLoop:
             n_readings=(("vision", len(vis)), ("audition", len(aud)), ("inertial", len(imu))),
             n_stale=(("vision", vis_stale), ("audition", aud_stale), ("inertial", imu_stale)),
             rotation=rotation,
-            information_gain=float(filtered.information_gain),
+            information_gain=gain,
             span=span,
             retained_span=retained,
             heading=(pose.pan, pose.tilt),
@@ -324,6 +358,7 @@ class PerceptionLoop:
             gaze_source=decision.source,
             target_index=target.index if target is not None else (-1, -1, -1),
             timings=StageTimings(**tm),
+            retracted_cells=n_retracted,
         )
         self.diagnostics.append(diag)
         return diag
