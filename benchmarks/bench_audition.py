@@ -12,7 +12,10 @@ variants, anechoic and random shoebox rooms with RT60 0.2-0.6 s, 10-30 dB SNR, t
 default ``tempering="front_back_error"``, the ITD, ILD and ILD front-back weights chosen by the
 capped site error, leave one head out inside the pool, then scaled for the log score). The front
 end of calibration and test alike: the block ITD over every loud cell (``itd_cells="loud"``) and
-onset-weighted ILDs (``ild_onset_db=3``); the environment variables below switch each back.
+onset-weighted ILDs (``ild_onset_db=3``); four anechoic and four room blocks per head variant and
+site (``BVM_BENCH_BLOCKS``), and the pool model a mixture over the pooled table and one table per
+pool head and condition (``BVM_BENCH_MIXTURE=heads_rooms``,
+:class:`~bvm.audition.multicondition.MixturePlan`); the environment variables below switch each back.
 Test signals: the "aew" talker and ``arctic_a0010`` (never used for calibration), one 0.5 s
 block per trial, every 5 deg of the horizontal plane (2 deg off the sites on the 1-deg QU
 set), anechoic and in random rooms of RT60 0.3 and 0.6 s (image-source model through the
@@ -20,7 +23,8 @@ test head's HRIRs), at 30 and 10 dB SNR. Peers on the very same ear signals: GCC
 8x band-limited lag interpolation and a parabolic peak mapped through Woodworth's ITD with
 the head radius fitted (least squares) on the calibration heads, and pyroomacoustics'
 SRP-PHAT and NormMUSIC (two microphones at the ear positions, free field).
-Own head: QU calibrated on its own 5-deg sites (+ augmentation), tested 2 deg off them.
+Own head: QU calibrated on its own 5-deg sites (+ augmentation), tested 2 deg off them; and QU
+as one head of a pool of all five (the same test signals).
 Stability: a static talker in a RT60 0.3 s room at 30 dB, consecutive 0.5 s blocks, the
 per-block MAP and the direction tracker (:class:`bvm.audition.tracker.DirectionTracker`).
 Detection: sentences with 1.5 s pauses at 62 dB SPL (1 m) from 1.7 m, dish-washing noise at
@@ -47,7 +51,7 @@ from bvm.audition import AuditionConfig, BinauralFrontEnd, CalibrationPlan, cali
 from bvm.audition.binaural import resample_to
 from bvm.audition.calibration import active_span
 from bvm.audition.gcc import gcc_phat
-from bvm.audition.multicondition import ConditionPlan, CueSamples, calibrate_pool, simulate_cues
+from bvm.audition.multicondition import ConditionPlan, CueSamples, MixturePlan, calibrate_pool, simulate_cues
 from bvm.audition.rooms import binaural_room_ir, random_room
 from bvm.audition.synthesis import add_sensor_noise
 from bvm.audition.tracker import DirectionTracker
@@ -75,6 +79,17 @@ TEMPERING = os.environ.get("BVM_BENCH_TEMPERING", "front_back_error")
 #: the library default).
 BENCH_CONFIG = AuditionConfig(itd_cells=os.environ.get("BVM_BENCH_ITD_CELLS", "loud"),
                               ild_onset_db=float(os.environ.get("BVM_BENCH_ILD_ONSET_DB", "3.0")))
+#: ``BVM_BENCH_MIXTURE``: the pool models' :class:`bvm.audition.multicondition.MixturePlan` grouping,
+#: ``heads_rooms`` (default here: the pooled table plus one table per pool head and anechoic / room
+#: condition, the likelihood a mixture over them), ``heads`` (one per pool head) or ``none`` (one
+#: pooled table, the library default and the earlier benchmark). ``BVM_BENCH_BLOCKS``:
+#: ``anechoic,room`` blocks per head variant and site in the calibration plans (default ``4,4``
+#: here; ``1,1`` is the library's ``ConditionPlan`` default and the earlier benchmark).
+MIXTURE_NAME = os.environ.get("BVM_BENCH_MIXTURE", "heads_rooms")
+MIXTURE = None if MIXTURE_NAME == "none" else MixturePlan(groups=MIXTURE_NAME)
+CAL_BLOCKS = tuple(int(v) for v in os.environ.get("BVM_BENCH_BLOCKS", "4,4").split(","))
+if len(CAL_BLOCKS) != 2:
+    raise ValueError(f"BVM_BENCH_BLOCKS must be 'anechoic,room' block counts, got {CAL_BLOCKS}")
 #: ``BVM_BENCH_PARTS``: comma-separated parts of :func:`main` to run (default all):
 #: speed, accuracy, elevation, distance, own, pauses.
 PARTS = tuple(p.strip() for p in os.environ.get("BVM_BENCH_PARTS", "").split(",") if p.strip())
@@ -217,12 +232,19 @@ def _sounds(names: tuple[str, ...]) -> list[np.ndarray]:
     return out
 
 
-def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
+def pool_plan() -> ConditionPlan:
+    """The calibration plan of the leave-one-head-out pools."""
+    return ConditionPlan(site_step_deg=5.0, block_s=BLOCK_S, head_scales=(1.0,) if QUICK else (0.93, 1.07),
+                         anechoic_blocks=CAL_BLOCKS[0], room_blocks=CAL_BLOCKS[1])
+
+
+def calibration_samples() -> dict[str, CueSamples]:
+    """Every head's simulated calibration cues (:func:`pool_plan`), from ``BVM_BENCH_CUE_CACHE`` when it
+    holds the cues of this front end and plan (written there otherwise)."""
     heads = _heads()
     cfg = BENCH_CONFIG
-    plan = ConditionPlan(site_step_deg=5.0, block_s=BLOCK_S, head_scales=(1.0,) if QUICK else (0.93, 1.07))
+    plan = pool_plan()
     cal = [(s, FS) for s in _sounds(CAL_SOUNDS)] + [(0.1 * pink_noise(int(PINK_S * FS), PINK_SEED), FS)]
-    t0 = time.perf_counter()
     cache = os.environ.get("BVM_BENCH_CUE_CACHE")  # a pickle of the simulated cues (same plan, same front end)
     key = (cfg.to_dict(), plan.to_dict())  # a cache holds the cues of one front end and one plan
     samples = None
@@ -236,6 +258,16 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
         if cache:
             with open(cache, "wb") as fh:
                 pickle.dump((key, samples), fh)
+    return samples
+
+
+def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
+    heads = _heads()
+    cfg = BENCH_CONFIG
+    plan = pool_plan()
+    cal = [(s, FS) for s in _sounds(CAL_SOUNDS)] + [(0.1 * pink_noise(int(PINK_S * FS), PINK_SEED), FS)]
+    t0 = time.perf_counter()
+    samples = calibration_samples()
     t_sim = time.perf_counter() - t0
     tests = _sounds(TEST_SOUNDS)
     cal_speech = [s for s, _ in cal[: len(CAL_SOUNDS)]]
@@ -247,7 +279,7 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
             continue
         pool = [k for k in heads if k != test_name and k not in POOL_EXCLUDE]
         model = calibrate_pool([], [], config=cfg, plan=plan, samples=CueSamples.concat([samples[k] for k in pool]),
-                               tempering=TEMPERING)
+                               tempering=TEMPERING, mixture=MIXTURE)
         info.setdefault("weights", {})[test_name] = (model.itd_weight, model.ild_weight, model.fb_weight)
         rng = np.random.default_rng(11)
         radius = fit_woodworth_radius([_test_set(heads[k], k) for k in pool], cal_speech, rng)
@@ -285,6 +317,10 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
                 print("  (progress) " + _row_text(rows[-1]), flush=True)
         stab.append((test_name, *stability(model, t, idx, tests, rng)))
         print(f"  (progress) stability {test_name}: {tuple(round(v, 2) for v in stab[-1][1:])}", flush=True)
+    if not FOLDS or "QU KEMAR" in FOLDS:  # QU as a head of the calibration: the pool of all heads
+        model = calibrate_pool([], [], config=cfg, plan=plan, tempering=TEMPERING, mixture=MIXTURE,
+                               samples=CueSamples.concat([samples[k] for k in heads if k not in POOL_EXCLUDE]))
+        info["in_pool"] = _own_test(model, heads["QU KEMAR"])
     return rows, stab, info
 
 
@@ -325,9 +361,17 @@ def own_head() -> tuple[float, float, float, int]:
     qu = load_sofa(data_path("hrtf", "qu_kemar_3m", "KEMAR_HRTFs_lfcorr.sofa"))
     cfg = BENCH_CONFIG
     plan = ConditionPlan(block_s=BLOCK_S, head_scales=(1.0,) if QUICK else (0.97, 1.03),
-                         spectral_sd_db=0.5, per_direction_sd_db=0.25)
+                         spectral_sd_db=0.5, per_direction_sd_db=0.25,
+                         anechoic_blocks=CAL_BLOCKS[0], room_blocks=CAL_BLOCKS[1])
     cal = [(s, FS) for s in _sounds(CAL_SOUNDS)] + [(0.1 * pink_noise(int(PINK_S * FS), PINK_SEED), FS)]
-    model = calibrate_pool([qu], cal, config=cfg, plan=plan, tempering=TEMPERING)
+    model = calibrate_pool([qu], cal, config=cfg, plan=plan, tempering=TEMPERING, mixture=MIXTURE)
+    return _own_test(model, qu)
+
+
+def _own_test(model, qu: HRIRSet) -> tuple[float, float, float, int]:
+    """Median, p90 azimuth error (deg), front-back % and trials of ``model`` on QU 2 deg off its 5-deg
+    sites, 30 dB anechoic (the same seeded signals for every model)."""
+    cfg = model.config
     t = resample_set(qu, FS)
     idx = _test_directions(t, "QU KEMAR")
     tests = _sounds(TEST_SOUNDS)
@@ -546,7 +590,8 @@ def _part(name: str) -> bool:
 def main() -> None:
     print(f"bvm binaural audition benchmark{' (quick)' if QUICK else ''}; times are median CPU time "
           f"of one thread (time.process_time); itd_cells={BENCH_CONFIG.itd_cells}, "
-          f"ild_onset_db={BENCH_CONFIG.ild_onset_db}, pool tempering {TEMPERING}")
+          f"ild_onset_db={BENCH_CONFIG.ild_onset_db}, pool tempering {TEMPERING}, mixture {MIXTURE_NAME}, "
+          f"calibration blocks (anechoic, room) {CAL_BLOCKS}")
     if _part("speed"):
         rows = speed()
         print("\n| speed | ours | baseline (SciPy / direct NumPy) | ratio |\n|---|---|---|---|")
@@ -582,6 +627,10 @@ def _accuracy() -> None:
           "front-back % | median lateral err deg | trials |\n|---|---|---|---|---|---|---|---|---|")
     for r in acc:
         print(_row_text(r))
+    if "in_pool" in info:
+        med, p90, fb, n = info["in_pool"]
+        print(f"\nQU KEMAR as a calibrated head (pool of all heads, tested 2 deg off the sites, 30 dB anechoic, "
+              f"n={n}): median {med:.2f} deg, p90 {p90:.1f} deg, front-back {fb:.1f} %")
     print("\n| test head | consecutive-block change, per block (deg) | tracked (deg) | median error per block | "
           "tracked | block pairs |\n|---|---|---|---|---|---|")
     for head, d_raw, d_trk, e_raw, e_trk, n in stab:

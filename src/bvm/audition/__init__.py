@@ -11,7 +11,7 @@ from bvm.audition.binaural import BinauralCues, BinauralFrontEnd, CueFrames
 from bvm.audition.calibration import CalibrationPlan, calibrate, calibrate_default
 from bvm.audition.cochlea import Cochlea, erb_space
 from bvm.audition.config import AuditionConfig
-from bvm.audition.model import BinauralSensorModel, SourceEstimate
+from bvm.audition.model import BinauralSensorModel, MixtureSensorModel, SourceEstimate
 from bvm.audition.synthesis import BinauralSource, add_sensor_noise, load_sound, render_binaural, render_mixture
 
 __all__ = [
@@ -23,6 +23,7 @@ __all__ = [
     "CalibrationPlan",
     "Cochlea",
     "CueFrames",
+    "MixtureSensorModel",
     "SourceEstimate",
     "add_sensor_noise",
     "calibrate",

@@ -59,7 +59,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from bvm.audition.calibration import CalibrationPlan
     from bvm.hrtf import HRIRSet, SphereHead
 
-__all__ = ["BinauralSensorModel", "SourceEstimate", "P_SOURCE_GIVEN_OCCUPIED"]
+__all__ = ["BinauralSensorModel", "MixtureSensorModel", "SourceEstimate", "P_SOURCE_GIVEN_OCCUPIED"]
 
 #: Fig. 6 table: P(S_C = 1 | O_C = 1); P(S_C = 1 | O_C = 0) = 0.
 P_SOURCE_GIVEN_OCCUPIED = 0.5
@@ -67,6 +67,7 @@ P_SOURCE_GIVEN_OCCUPIED = 0.5
 _CACHE_SIZE = 8
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
 _FORMAT = "bvm-binaural-model-1"
+_MIXTURE_FORMAT = "bvm-binaural-mixture-1"
 #: Log-likelihood handicap per radian of map-frame elevation, used only to break exact MAP ties.
 _TIE_BREAK = 1e-6
 
@@ -360,15 +361,28 @@ class BinauralSensorModel:
                 if "meta" not in d.files:
                     raise ValueError(f"{path} is not a bvm binaural model file (no 'meta' entry)")
                 meta = json.loads(str(d["meta"]))
-                if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+                if isinstance(meta, dict) and meta.get("format") == _MIXTURE_FORMAT:
+                    is_mixture = True
+                elif not isinstance(meta, dict) or meta.get("format") != _FORMAT:
                     found = meta.get("format") if isinstance(meta, dict) else meta
                     raise ValueError(f"{path}: unknown format {found!r}, expected {_FORMAT!r}")
+                else:
+                    is_mixture = False
                 arrays = {k: np.asarray(d[k]) for k in cls._ARRAYS}
+                comp_arrays = [{k: np.asarray(d[f"c{i}_{k}"]) for k in cls._ARRAYS[3:7]}
+                               for i in range(int(meta.get("n_components", 0)))] if is_mixture else []
             cfg = dict(meta["config"])
             cfg.setdefault("itd_method", "summary")  # files written before the option: the summary ITD
-            return cls(config=AuditionConfig.from_dict(cfg), provenance=meta["provenance"],
-                       itd_weight=float(meta.get("itd_weight", 1.0)), ild_weight=float(meta.get("ild_weight", 1.0)),
-                       fb_weight=float(meta.get("fb_weight", 0.0)), **arrays)
+            config = AuditionConfig.from_dict(cfg)
+            w = {"itd_weight": float(meta.get("itd_weight", 1.0)), "ild_weight": float(meta.get("ild_weight", 1.0)),
+                 "fb_weight": float(meta.get("fb_weight", 0.0))}
+            if is_mixture:  # a mixture file read through either class gives the mixture
+                grid = {k: arrays[k] for k in ("azimuth", "elevation", "distance_m", "centre_frequencies_hz")}
+                comps = tuple(BinauralSensorModel(config=config, **grid, **ca, **cw)
+                              for ca, cw in zip(comp_arrays, meta["component_weights"]))
+                return MixtureSensorModel(config=config, provenance=meta["provenance"], **w, **arrays,
+                                          components=comps, log_prior=tuple(meta["log_prior"]))
+            return cls(config=config, provenance=meta["provenance"], **w, **arrays)
         except (EOFError, OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile) as exc:
             # empty, truncated or damaged files, missing arrays, bad JSON, a config out of range
             if isinstance(exc, ValueError) and str(path) in str(exc):
@@ -384,3 +398,72 @@ class BinauralSensorModel:
         from bvm.audition.calibration import calibrate
 
         return calibrate(source, sounds, config=config, plan=plan, progress=progress)
+
+
+@dataclass(frozen=True, eq=False)
+class MixtureSensorModel(BinauralSensorModel):
+    """A mixture of calibrated cue tables (a hierarchical model over calibration groups).
+
+    The arrays of the class itself are component 0 (the pooled table of every head and
+    condition); ``components`` are the ``K`` group tables (e.g. one per calibration head, or per
+    head and anechoic / reverberant condition), each a :class:`BinauralSensorModel` on the same
+    azimuth, elevation, distance grid and front end, with its own tempering weights.
+    ``log_prior``: ``log pi_k`` of the ``K + 1`` components (pooled first; normalised here;
+    empty: uniform). With ``lr_k = log N_{C,k}(Z) - log B(Z)`` the (tempered) log-ratio of
+    component ``k`` (:meth:`BinauralSensorModel.log_ratio_table`), the mixture density of the cues
+    is ``N_C(Z) = sum_k pi_k N_{C,k}(Z)``, so
+
+        lr = log N_C(Z) - log B(Z) = logsumexp_k (log pi_k + lr_k).
+
+    On a head of the calibration, its own group's table (its means, its spreads) dominates the
+    sum; on a head the calibration did not see, the best-fitting group or the pooled table does.
+    Every question (``likelihood``, ``source_posterior``, ``localise``, the tracker) goes through
+    :meth:`log_ratio_table` and so uses the mixture, capped as for one table.
+    """
+
+    components: tuple[BinauralSensorModel, ...] = ()
+    log_prior: tuple[float, ...] = ()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        comps = tuple(self.components)
+        if len(comps) == 0:
+            raise ValueError("MixtureSensorModel needs at least one component besides the pooled table")
+        for i, c in enumerate(comps):
+            if type(c) is not BinauralSensorModel:
+                raise TypeError(f"components[{i}] must be a BinauralSensorModel (not a mixture), "
+                                f"got {type(c).__name__}")
+            if c.config != self.config:
+                raise ValueError(f"components[{i}] has another AuditionConfig than the pooled table")
+            for name in ("azimuth", "elevation", "distance_m", "centre_frequencies_hz"):
+                if not np.array_equal(getattr(c, name), getattr(self, name)):
+                    raise ValueError(f"components[{i}].{name} differs from the pooled table's")
+        object.__setattr__(self, "components", comps)
+        lp = np.zeros(len(comps) + 1) if len(self.log_prior) == 0 else np.asarray(self.log_prior, dtype=np.float64)
+        if lp.shape != (len(comps) + 1,) or not np.all(np.isfinite(lp)):
+            raise ValueError(f"log_prior must hold {len(comps) + 1} finite log weights (pooled first), "
+                             f"got {self.log_prior!r}")
+        # pi_k = exp(log_prior_k) / sum_j exp(log_prior_j)
+        object.__setattr__(self, "log_prior", tuple(float(v) for v in lp - logsumexp(lp)))
+
+    def log_ratio_table(self, cues: BinauralCues) -> NDArray[np.float64]:
+        """``logsumexp_k (log pi_k + lr_k)`` per table entry ``(n_el, n_az, n_dist)`` (see the class docstring)."""
+        lrs = [BinauralSensorModel.log_ratio_table(self, cues)] + [c.log_ratio_table(cues) for c in self.components]
+        lp = np.asarray(self.log_prior)[:, None, None, None]
+        return logsumexp(np.stack(lrs) + lp, axis=0)
+
+    def save(self, path: str | Path) -> Path:
+        """Write the pooled table, the components and their weights to one ``.npz`` file
+        (read back by :meth:`BinauralSensorModel.load` or :meth:`MixtureSensorModel.load`)."""
+        path = Path(path)
+        meta = json.dumps({"format": _MIXTURE_FORMAT, "config": self.config.to_dict(), "provenance": self.provenance,
+                           "itd_weight": self.itd_weight, "ild_weight": self.ild_weight, "fb_weight": self.fb_weight,
+                           "n_components": len(self.components), "log_prior": list(self.log_prior),
+                           "component_weights": [{"itd_weight": c.itd_weight, "ild_weight": c.ild_weight,
+                                                  "fb_weight": c.fb_weight} for c in self.components]})
+        arrays = {k: getattr(self, k) for k in self._ARRAYS}
+        for i, c in enumerate(self.components):
+            arrays.update({f"c{i}_{k}": getattr(c, k) for k in self._ARRAYS[3:7]})
+        with path.open("wb") as f:
+            np.savez_compressed(f, meta=np.array(meta), **arrays)
+        return path

@@ -19,7 +19,11 @@ stores the block cues of the front end. :func:`calibrate_pool` learns from them
 
 and builds a :class:`~bvm.audition.model.BinauralSensorModel` on a 1-degree azimuth table
 (sites interpolated periodically) with the rigid-sphere range dependence of the ILD for the
-table distances, as :func:`bvm.audition.calibration.calibrate` does.
+table distances, as :func:`bvm.audition.calibration.calibrate` does. With a
+:class:`MixturePlan` it builds a :class:`~bvm.audition.model.MixtureSensorModel` instead: the
+pooled table plus one table per group of blocks (per head, or per head and anechoic / room
+condition, :func:`group_tables`), the cue density a mixture over them, so that a head of the
+calibration is explained by its own means and spreads rather than by the average of the heads.
 """
 
 from __future__ import annotations
@@ -36,15 +40,15 @@ from scipy.special import logsumexp
 
 from bvm.audition.binaural import BinauralFrontEnd, resample_to
 from bvm.audition.config import AuditionConfig
-from bvm.audition.model import BinauralSensorModel, front_back_mirror, front_back_term
+from bvm.audition.model import BinauralSensorModel, MixtureSensorModel, front_back_mirror, front_back_term
 from bvm.audition.rooms import binaural_room_ir, random_room
 from bvm.audition.synthesis import add_sensor_noise
 from bvm.grid import GridSpec
 from bvm.hrtf import HRIRSet, SphereHead
 from bvm.hrtf.augment import perturb_spectrum, resample_set, scale_head
 
-__all__ = ["ConditionPlan", "CueSamples", "simulate_cues", "cue_tables", "fit_tempering", "fit_tempering_fb",
-           "calibrate_pool", "site_log_ratios", "TEMPER_GRID", "FB_GRID"]
+__all__ = ["ConditionPlan", "CueSamples", "MixturePlan", "simulate_cues", "cue_tables", "group_tables",
+           "fit_tempering", "fit_tempering_fb", "calibrate_pool", "site_log_ratios", "TEMPER_GRID", "FB_GRID"]
 
 #: Measured directions farther than this from a site are not used for it, degrees.
 _SITE_TOL_DEG = 1.01
@@ -137,6 +141,46 @@ class CueSamples:
     def subset(self, rows: NDArray[np.bool_]) -> "CueSamples":
         return CueSamples(self.site_azimuth, self.head_names, self.site[rows], self.head[rows], self.rt60_s[rows],
                           self.snr_db[rows], self.itd_s[rows], self.ild_db[rows])
+
+
+@dataclass(frozen=True)
+class MixturePlan:
+    """A mixture over calibration groups for :func:`calibrate_pool` (a :class:`MixtureSensorModel`).
+
+    ``groups``: ``"heads"`` (one component per pool head) or ``"heads_rooms"`` (one per pool head
+    and condition: its anechoic blocks, its room blocks); the pooled table of all blocks is
+    always component 0. ``sd_prior_blocks``: pseudo-count, in blocks, of the pooled variance in
+    a group's variance (:func:`group_tables`): a group's spreads come from few blocks per site and
+    are shrunk toward the pooled ones. ``pooled_prior``: prior probability of the pooled
+    component, the groups sharing the rest equally.
+    """
+
+    groups: str = "heads_rooms"
+    sd_prior_blocks: float = 2.0
+    pooled_prior: float = 0.2
+
+    def __post_init__(self) -> None:
+        if self.groups not in ("heads", "heads_rooms"):
+            raise ValueError(f"groups must be 'heads' or 'heads_rooms', got {self.groups!r}")
+        v = self.sd_prior_blocks
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise ValueError(f"sd_prior_blocks must be a finite number of blocks >= 0, got {v!r}")
+        v = self.pooled_prior
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and 0.0 < v < 1.0):
+            raise ValueError(f"pooled_prior must be a probability in (0, 1), got {v!r}")
+
+    def to_dict(self) -> dict[str, object]:
+        return asdict(self)
+
+    def group_masks(self, samples: "CueSamples") -> list[tuple[str, NDArray[np.bool_]]]:
+        """``(label, rows)`` of every non-empty group of ``samples``."""
+        out = []
+        for h, name in enumerate(samples.head_names):
+            rows = samples.head == h
+            parts = [(name, rows)] if self.groups == "heads" else [
+                (f"{name} anechoic", rows & (samples.rt60_s == 0)), (f"{name} rooms", rows & (samples.rt60_s > 0))]
+            out += [(lab, r) for lab, r in parts if r.any()]
+        return out
 
 
 def _as_set(head: HRIRSet | SphereHead, fs_hz: float, plan: ConditionPlan) -> HRIRSet:
@@ -262,6 +306,58 @@ def cue_tables(samples: CueSamples, config: AuditionConfig
     return mu_t, sd_t, mu_l, sd_l
 
 
+def group_tables(samples: CueSamples, pooled: tuple[NDArray[np.float64], ...], config: AuditionConfig,
+                 sd_prior_blocks: float) -> tuple[NDArray[np.float64], ...]:
+    """Cue tables of one group of blocks (e.g. one head), backed off to the ``pooled`` tables.
+
+    ``pooled``: ``(mu_t, sd_t, mu_l, sd_l)`` of :func:`cue_tables` on all blocks. Per site
+    (and band), with ``n`` the group's blocks there, ``m`` and ``s^2`` their mean and sample
+    variance, ``s0^2`` the pooled variance and ``nu = sd_prior_blocks``:
+
+        mu = m,   sd^2 = ((n - 1) s^2 + nu s0^2) / (n - 1 + nu)   (then the sd floor of ``config``)
+
+    (the posterior-mean variance under a scaled inverse-chi^2 prior of ``nu`` degrees of freedom
+    centred on the pooled variance); a site with fewer than 2 ITD blocks, or a band with fewer
+    than :data:`_MIN_BAND_BLOCKS` cues, takes the pooled mean and sd. Returns the same four
+    arrays as :func:`cue_tables`.
+    """
+    mu_t0, sd_t0, mu_l0, sd_l0 = pooled
+    n_s, nb = samples.site_azimuth.size, samples.ild_db.shape[1]
+    if mu_t0.shape != (n_s,) or mu_l0.shape != (n_s, nb):
+        raise ValueError("pooled tables must be cue_tables() of the same sites and bands")
+    if not (math.isfinite(sd_prior_blocks) and sd_prior_blocks >= 0):
+        raise ValueError(f"sd_prior_blocks must be >= 0, got {sd_prior_blocks}")
+    nu = float(sd_prior_blocks)
+    # ITD: per-site count, mean, sum of squared deviations
+    cnt = np.bincount(samples.site, minlength=n_s).astype(float)
+    s1 = np.bincount(samples.site, samples.itd_s, minlength=n_s)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m_t = s1 / cnt
+        ss_t = np.bincount(samples.site, (samples.itd_s - np.where(cnt > 0, m_t, 0.0)[samples.site]) ** 2,
+                           minlength=n_s)
+        var_t = (ss_t + nu * sd_t0 ** 2) / (cnt - 1 + nu)
+    ok = cnt >= 2
+    mu_t = np.where(ok, m_t, mu_t0)
+    sd_t = np.where(ok, np.maximum(np.sqrt(np.where(ok, var_t, 1.0)), config.itd_sd_floor_s), sd_t0)
+    # ILDs: the same per site and band, over the blocks with a cue in the band
+    fin = np.isfinite(samples.ild_db)
+    x = np.where(fin, samples.ild_db, 0.0)
+    n_b = np.zeros((n_s, nb)); m1 = np.zeros((n_s, nb))
+    np.add.at(n_b, samples.site, fin.astype(float))
+    np.add.at(m1, samples.site, x)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        m_l = m1 / n_b
+    dev = np.where(fin, x - np.nan_to_num(m_l)[samples.site], 0.0)
+    ss_l = np.zeros((n_s, nb))
+    np.add.at(ss_l, samples.site, dev * dev)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        var_l = (ss_l + nu * sd_l0 ** 2) / (n_b - 1 + nu)
+    okb = n_b >= _MIN_BAND_BLOCKS
+    mu_l = np.where(okb, m_l, mu_l0)
+    sd_l = np.where(okb, np.maximum(np.sqrt(np.where(okb, var_l, 1.0)), config.ild_sd_floor_db), sd_l0)
+    return mu_t, sd_t, mu_l, sd_l
+
+
 def site_log_ratios(samples: CueSamples, tables: tuple[NDArray[np.float64], ...], config: AuditionConfig
                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Untempered ITD and ILD log-ratio terms ``(n_blocks, n_sites)`` of every block against every site."""
@@ -381,21 +477,74 @@ def fit_tempering_fb(samples: CueSamples, config: AuditionConfig,
     return sc * wt, sc * wl, sc * wf, top[1]
 
 
+#: Azimuths of the pool models' table: 1-degree steps from -pi.
+_TABLE_AZ = -math.pi + np.arange(360) * (2 * math.pi / 360)
+
+
+def _range_delta(config: AuditionConfig, plan: ConditionPlan) -> NDArray[np.float64]:
+    """``ILD_sphere(d, r) - ILD_sphere(d, r_plan)`` ``(1, n_az, n_dist, n_bands)`` dB on the table azimuths
+    (horizontal plane) for the plan's table distances ``r``."""
+    from bvm.audition.calibration import sphere_ild_db
+
+    dists = np.asarray(plan.distances_m, dtype=np.float64)
+    fc = BinauralFrontEnd(config).centre_frequencies_hz
+    sphere = SphereHead()
+    th = _TABLE_AZ
+    ref = sphere_ild_db(sphere, th, np.zeros_like(th), plan.distance_m, fc)
+    out = np.empty((1, th.size, dists.size, config.n_bands))
+    for k, r in enumerate(dists):
+        out[0, :, k] = sphere_ild_db(sphere, th, np.zeros_like(th), float(r), fc) - ref
+    return out
+
+
+def _table_model(tables: tuple[NDArray[np.float64], ...], site_azimuth: NDArray[np.float64], config: AuditionConfig,
+                 plan: ConditionPlan, weights: tuple[float, float, float], provenance: str,
+                 delta: NDArray[np.float64] | None = None) -> BinauralSensorModel:
+    """A horizontal-plane model on a 1-degree azimuth table from per-site cue tables (sites
+    interpolated periodically), the ILDs at the table distances with the rigid sphere's range
+    dependence ``mu(d, r) = mu(d, r_plan) + ILD_sphere(d, r) - ILD_sphere(d, r_plan)``
+    (``delta``: that difference from :func:`_range_delta`, computed here when None)."""
+    from bvm.audition.calibration import _ring_table
+
+    mu_t, sd_t, mu_l, sd_l = tables
+    az_grid = _TABLE_AZ.copy()
+    el_grid = np.zeros(1)
+    sa, se = site_azimuth, np.zeros(site_azimuth.size)
+    t_mu = _ring_table(sa, se, mu_t, az_grid, el_grid)
+    t_sd = _ring_table(sa, se, sd_t, az_grid, el_grid)
+    base_mu = _ring_table(sa, se, mu_l, az_grid, el_grid)
+    base_sd = _ring_table(sa, se, sd_l, az_grid, el_grid)
+    dists = np.asarray(plan.distances_m, dtype=np.float64)
+    fc = BinauralFrontEnd(config).centre_frequencies_hz
+    delta = _range_delta(config, plan) if delta is None else delta
+    l_mu = base_mu[:, :, None, :] + delta
+    l_sd = np.repeat(base_sd[:, :, None, :], dists.size, axis=2)
+    w_itd, w_ild, w_fb = weights
+    return BinauralSensorModel(config=config, azimuth=az_grid, elevation=el_grid, distance_m=dists,
+                               itd_mean_s=t_mu, itd_sd_s=t_sd, ild_mean_db=l_mu, ild_sd_db=l_sd,
+                               centre_frequencies_hz=fc, provenance=provenance,
+                               itd_weight=w_itd, ild_weight=w_ild, fb_weight=w_fb)
+
+
 def calibrate_pool(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple[NDArray[np.float64], float]], *,
                    config: AuditionConfig | None = None, plan: ConditionPlan | None = None,
                    samples: CueSamples | None = None, progress: bool = False,
-                   tempering: str = "log_score") -> BinauralSensorModel:
+                   tempering: str = "log_score", mixture: MixturePlan | None = None) -> BinauralSensorModel:
     """A horizontal-plane model learned from ``heads`` x conditions (see the module docstring).
 
     ``samples``: reuse cues from :func:`simulate_cues` (same ``config`` and ``plan``).
     ``tempering``: ``"log_score"`` (default) fits ``(w_itd, w_ild)`` by :func:`fit_tempering`
     (``fb_weight = 0``); ``"front_back"`` / ``"front_back_error"`` also fit the weight of the
     ILDs' front-back term by :func:`fit_tempering_fb` with ``criterion="log_score"`` / ``"error"``.
+    ``mixture``: ``None`` (default) gives one pooled table; a :class:`MixturePlan` gives a
+    :class:`~bvm.audition.model.MixtureSensorModel`: the pooled table (component 0, prior
+    ``mixture.pooled_prior``) and one table per group of blocks (:meth:`MixturePlan.group_masks`,
+    :func:`group_tables`), every component with the weights fitted on the pooled table.
     """
-    from bvm.audition.calibration import _ring_table, sphere_ild_db
-
     config = AuditionConfig() if config is None else config
     plan = ConditionPlan() if plan is None else plan
+    if mixture is not None and not isinstance(mixture, MixturePlan):
+        raise TypeError(f"mixture must be a MixturePlan or None, got {type(mixture).__name__}")
     if samples is None:
         samples = simulate_cues(heads, sounds, config=config, plan=plan, progress=progress)
     if samples.site.size == 0:
@@ -407,30 +556,26 @@ def calibrate_pool(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple
             samples, config, criterion="error" if tempering == "front_back_error" else "log_score")
     else:
         (w_itd, w_ild, score), w_fb = fit_tempering(samples, config), 0.0
-    mu_t, sd_t, mu_l, sd_l = cue_tables(samples, config)
-    n_az = 360
-    az_grid = -math.pi + np.arange(n_az) * (2 * math.pi / n_az)
-    el_grid = np.zeros(1)
-    sa, se = samples.site_azimuth, np.zeros(samples.site_azimuth.size)
-    t_mu = _ring_table(sa, se, mu_t, az_grid, el_grid)
-    t_sd = _ring_table(sa, se, sd_t, az_grid, el_grid)
-    base_mu = _ring_table(sa, se, mu_l, az_grid, el_grid)
-    base_sd = _ring_table(sa, se, sd_l, az_grid, el_grid)
-    dists = np.asarray(plan.distances_m, dtype=np.float64)
-    fe = BinauralFrontEnd(config)
-    fc = fe.centre_frequencies_hz
-    sphere = SphereHead()
-    th, ph = np.meshgrid(az_grid, el_grid)
-    ref = sphere_ild_db(sphere, th.ravel(), ph.ravel(), plan.distance_m, fc)
-    l_mu = np.empty((1, n_az, dists.size, config.n_bands))
-    for k, r in enumerate(dists):
-        delta = (sphere_ild_db(sphere, th.ravel(), ph.ravel(), float(r), fc) - ref).reshape(1, n_az, -1)
-        l_mu[:, :, k] = base_mu + delta
-    l_sd = np.repeat(base_sd[:, :, None, :], dists.size, axis=2)
-    provenance = json.dumps({"source": "multi-condition", "heads": list(samples.head_names),
-                             "n_blocks": int(samples.site.size), "n_sounds": len(sounds),
-                             "tempering": tempering, "tempering_log_score": score, "plan": plan.to_dict()})
-    return BinauralSensorModel(config=config, azimuth=az_grid, elevation=el_grid, distance_m=dists,
-                               itd_mean_s=t_mu, itd_sd_s=t_sd, ild_mean_db=l_mu, ild_sd_db=l_sd,
-                               centre_frequencies_hz=fc, provenance=provenance,
-                               itd_weight=w_itd, ild_weight=w_ild, fb_weight=w_fb)
+    pooled = cue_tables(samples, config)
+    weights = (w_itd, w_ild, w_fb)
+    info = {"source": "multi-condition", "heads": list(samples.head_names),
+            "n_blocks": int(samples.site.size), "n_sounds": len(sounds),
+            "tempering": tempering, "tempering_log_score": score, "plan": plan.to_dict()}
+    delta = _range_delta(config, plan)
+    if mixture is None:
+        return _table_model(pooled, samples.site_azimuth, config, plan, weights, json.dumps(info), delta)
+    groups = mixture.group_masks(samples)
+    comps = tuple(_table_model(group_tables(samples.subset(rows), pooled, config, mixture.sd_prior_blocks),
+                               samples.site_azimuth, config, plan, weights, json.dumps({"group": label}), delta)
+                  for label, rows in groups)
+    # pi_0 = pooled_prior, pi_k = (1 - pooled_prior) / K for the K groups
+    k = len(comps)
+    log_prior = (math.log(mixture.pooled_prior),) + (math.log((1.0 - mixture.pooled_prior) / k),) * k
+    info.update(mixture=mixture.to_dict(), groups=[label for label, _ in groups])
+    base = _table_model(pooled, samples.site_azimuth, config, plan, weights, json.dumps(info), delta)
+    return MixtureSensorModel(config=config, azimuth=base.azimuth, elevation=base.elevation,
+                              distance_m=base.distance_m, itd_mean_s=base.itd_mean_s, itd_sd_s=base.itd_sd_s,
+                              ild_mean_db=base.ild_mean_db, ild_sd_db=base.ild_sd_db,
+                              centre_frequencies_hz=base.centre_frequencies_hz, provenance=base.provenance,
+                              itd_weight=w_itd, ild_weight=w_ild, fb_weight=w_fb,
+                              components=comps, log_prior=log_prior)
