@@ -148,6 +148,16 @@ def test_shipped_paper_comparison_is_valid():
     assert {r.config.duration_s for r in runs} == {30.0} and {r.config.scenario for r in runs} == {"single_speaker"}
 
 
+def test_shipped_twenty_seed_sweep_is_valid():
+    from pathlib import Path
+
+    spec = load_sweep(Path(__file__).resolve().parents[1] / "sweeps" / "vision_fused_20_seeds.toml")
+    runs = spec.expand()
+    assert len(runs) == 40
+    assert {r.config.modality for r in runs} == {"vision", "fused"} and {r.config.equations for r in runs} == {"bvm"}
+    assert sorted({r.seed for r in runs}) == list(range(20))
+
+
 def test_bad_sweep_file_names_the_file(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text('[grid]\n"filter.eps" = [1e-3, -1.0]\n')
