@@ -68,6 +68,13 @@ def _filter_kernels() -> None:
     m.information_gain()
     m.entropy_and_information_gain()
     m.rotate(spec.d_theta, spec.d_phi)
+    # vision's explaining away of audition (bvm.loop.evidence), whose kernels the loop calls
+    from bvm.loop.evidence import AuditoryLedger
+
+    ledger = AuditoryLedger(spec.shape)
+    ledger.explain([L])
+    cells, p = ledger.take_back([L], m.state)
+    m.revise_occupancy(cells, p)
 
 
 def _loop_kernels() -> None:
