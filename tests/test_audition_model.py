@@ -100,7 +100,8 @@ def test_likelihood_against_slow_reference(model, qu, test_speech, density):
     """Per cell, straight from Fig. 6 in float64 with scipy.stats, on a coarse grid and a turned head.
 
     ``"mixture"``: P(Z | S_C = 0) = (1/n) sum_x N_x(Z) over the n table entries; ``"broad"``: the
-    uniform densities. Cells more than 30 deg of head elevation from the (horizontal) calibration: 1.
+    uniform densities. Cells more than 30 deg of head elevation from the (horizontal) calibration,
+    or more than 30 deg of map elevation from the neck's horizontal plane: 1.
     """
     spec = GridSpec(n_rho=2, d_theta_deg=30.0, d_phi_deg=30.0)
     R = head_rotation(math.radians(25.0), math.radians(10.0))
@@ -122,10 +123,29 @@ def test_likelihood_against_slow_reference(model, qu, test_speech, density):
                 kd = int(np.argmin(np.abs(lrr - math.log(rho))))
                 lr = min(max(table[0, ja, kd], 0.0), c.max_log_ratio)
                 expected = 0.5 * 1.0 + 0.5 * math.exp(lr)  # P(Z|O=1)/P(Z|O=0), Fig. 6 table
-                if abs(math.degrees(float(ph_h))) > c.elevation_margin_deg:
+                if (abs(math.degrees(float(ph_h))) > c.elevation_margin_deg
+                        or abs(math.degrees(float(ph))) > c.neck_elevation_limit_deg):
                     expected, n_flat = 1.0, n_flat + 1
                 assert L[1, i, j, k] / L[0, i, j, k] == pytest.approx(expected, rel=1e-5)
     assert n_flat > 0  # the test covers the elevation margin
+
+
+def test_neck_elevation_limit_holds_whatever_the_head_tilt(model, qu, test_speech):
+    """Head tilted 40 deg up: with the head-frame margin alone, cells up to 70 deg of map elevation
+    are raised; the neck-frame limit leaves every cell beyond 30 deg of map elevation at 1 and the
+    others as they were."""
+    spec = GridSpec(n_rho=2, d_theta_deg=10.0, d_phi_deg=10.0)
+    R = head_rotation(0.0, math.radians(40.0))
+    cues = _cues(model, qu, test_speech, 20.0)
+    free = dataclasses.replace(model, config=dataclasses.replace(model.config, neck_elevation_limit_deg=90.0))
+    ratio_free = free.likelihood(cues, spec, R_EH=R)[1]
+    ratio = model.likelihood(cues, spec, R_EH=R)[1]
+    high = np.abs(np.degrees(spec.phi_centers)) > model.config.neck_elevation_limit_deg
+    assert (ratio_free[:, :, high] > 1.5).any()  # the tilted head's meridians reach high up
+    assert np.all(ratio[:, :, high] == 1.0)
+    np.testing.assert_array_equal(ratio[:, :, ~high], ratio_free[:, :, ~high])
+    with pytest.raises(ValueError, match="neck_elevation_limit_deg"):
+        dataclasses.replace(model.config, neck_elevation_limit_deg=120.0)
 
 
 def test_mixture_raises_only_what_the_cues_favour_over_the_others(model, qu, test_speech):

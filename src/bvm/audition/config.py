@@ -77,6 +77,12 @@ class AuditionConfig:
         outside the calibrated elevations get the uninformative ratio 1 (a horizontal-only
         calibration says nothing about sounds far above or below the horizon, and its
         wedges would otherwise converge on the poles).
+        ``neck_elevation_limit_deg``: cells more than this above or below the map's (the neck
+        frame's) horizontal plane get the ratio 1 too, whatever the head's tilt: a calibration
+        with no elevation cue cannot place a sound in elevation, and the sources it is for
+        (talkers, objects near the head's height) lie near that plane; with the head tilted up,
+        the head-frame margin alone lets each block raise whole columns up to the ceiling. 90 =
+        no limit (degrees, in [0, 90]).
     """
 
     fs_hz: float = 16000.0
@@ -106,6 +112,7 @@ class AuditionConfig:
     floor_at_broad: bool = True
     no_source_density: str = "mixture"
     elevation_margin_deg: float = 30.0
+    neck_elevation_limit_deg: float = 30.0
 
     def __post_init__(self) -> None:
         positive = ("fs_hz", "f_min_hz", "f_max_hz", "ihc_lowpass_hz", "ihc_highpass_hz", "window_s",
@@ -145,6 +152,9 @@ class AuditionConfig:
         m = self.elevation_margin_deg
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0.0 <= m <= 180.0:
             raise ValueError(f"elevation_margin_deg must be in [0, 180] degrees, got {m!r}")
+        m = self.neck_elevation_limit_deg
+        if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0.0 <= m <= 90.0:
+            raise ValueError(f"neck_elevation_limit_deg must be in [0, 90] degrees, got {m!r}")
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)

@@ -24,9 +24,10 @@ somewhere else", the table's mixture ``M(Z) = sum_x P(x) N_x(Z)`` (``P(x)`` unif
 ``n`` table entries), so that ``N_C / M = P(X = C | Z) / P(X = C) = n P(X = C | Z)``: question
 2's posterior over the table feeds question 1. With the uniform broad ``B`` ("broad", as
 printed) every entry whose normal beats a flat density is raised. Cells whose head-frame
-elevation lies more than ``elevation_margin_deg`` outside the calibrated elevations get the
-ratio 1. Question 2: ``P(S_C = 1 | Z C)`` by Bayes' rule with ``P(S_C = 1) = 0.5 P(O_C = 1)``,
-and its maximum a posteriori cell.
+elevation lies more than ``elevation_margin_deg`` outside the calibrated elevations, or whose
+map-frame elevation is beyond ``neck_elevation_limit_deg``, get the ratio 1. Question 2:
+``P(S_C = 1 | Z C)`` by Bayes' rule with ``P(S_C = 1) = 0.5 P(O_C = 1)``, and its maximum a
+posteriori cell.
 
 The ears are fixed in the head frame {H}; the map is in the neck frame {E}: the map
 direction ``d_E`` of a cell is heard as the head direction ``d_H = R_EH^T d_E``. The
@@ -303,6 +304,8 @@ class BinauralSensorModel:
         np.take(ratio.ravel(), flat, out=out[1])
         margin = math.radians(c.elevation_margin_deg)
         outside = (el < self.elevation[0] - margin) | (el > self.elevation[-1] + margin)  # (n_theta, n_phi)
+        if c.neck_elevation_limit_deg < 90.0:  # and far from the map's horizontal plane
+            outside = outside | (np.abs(spec.phi_centers)[None, :] > math.radians(c.neck_elevation_limit_deg))
         if outside.any():
             out[1][:, outside] = 1.0
         return out

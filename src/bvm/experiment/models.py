@@ -50,7 +50,7 @@ CALIBRATION_SOUNDS = ("cmu_arctic_us_axb_a0004.wav", "cmu_arctic_us_axb_a0005.wa
 #: today) and how the model uses the table. Any other field recalibrates (:func:`run_binaural_model`).
 RUN_TIME_AUDITION_FIELDS = ("detection_level_dbfs", "min_cues", "noise_floor_margin_db", "noise_floor_rise_db_per_s",
                             "min_active_frames", "max_clipped_fraction", "max_log_ratio", "floor_at_broad",
-                            "no_source_density", "elevation_margin_deg")
+                            "no_source_density", "elevation_margin_deg", "neck_elevation_limit_deg")
 #: Extra disparity search range beyond the nearest map distance (a share of it).
 _DISPARITY_MARGIN = 0.1
 #: OpenCV SGBM searches disparities in multiples of 16 pixels.
@@ -131,7 +131,8 @@ def binaural_model(ears: EarConfig, *, progress: bool = True, equations: str = "
     _check_equations(equations)
     model = _calibrated_model(ears, progress=progress)
     if equations == "printed":
-        model = replace(model, config=replace(model.config, no_source_density="broad", elevation_margin_deg=180.0))
+        model = replace(model, config=replace(model.config, no_source_density="broad", elevation_margin_deg=180.0,
+                                              neck_elevation_limit_deg=90.0))
     return model
 
 
