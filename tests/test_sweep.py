@@ -158,6 +158,15 @@ def test_shipped_twenty_seed_sweep_is_valid():
     assert sorted({r.seed for r in runs}) == list(range(20))
 
 
+def test_shipped_held_out_sweep_is_valid():
+    from pathlib import Path
+
+    spec = load_sweep(Path(__file__).resolve().parents[1] / "sweeps" / "two_speakers_heldout.toml")
+    runs = spec.expand()
+    assert len(runs) == 9 and {r.config.scenario for r in runs} == {"two_speakers"}
+    assert {r.config.equations for r in runs} == {"bvm"} and sorted({r.seed for r in runs}) == [0, 1, 2]
+
+
 def test_bad_sweep_file_names_the_file(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text('[grid]\n"filter.eps" = [1e-3, -1.0]\n')
