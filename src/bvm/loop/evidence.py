@@ -70,7 +70,6 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from bvm.filter import N_VELOCITIES
 
 __all__ = ["RANGED_MIN_RATIO", "UNKNOWN", "FREE", "ranged_surface", "newest_finding", "shift_cells", "AuditoryLedger"]
 
