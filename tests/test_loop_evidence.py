@@ -17,7 +17,6 @@ from bvm.loop.evidence import (
     AuditoryLedger,
     newest_finding,
     ranged_surface,
-    shift_cells,
 )
 from bvm.map import BVM
 
@@ -95,14 +94,14 @@ def test_take_back_matches_a_loop() -> None:
     assert 0 < len(want_cells) < A.size
 
 
-def test_shift_cells_follows_the_maps_index_shift() -> None:
+def test_shift_grid_follows_the_maps_index_shift() -> None:
     rng = np.random.default_rng(2)
     part = GridSpec(n_rho=3, theta_range_deg=(-60.0, 60.0), d_theta_deg=20.0, phi_range_deg=(-40.0, 40.0),
                     d_phi_deg=20.0)
     for spec in (SPEC, part):
         x = rng.normal(size=spec.shape).astype(np.float32)
         for dt, dp in ((1, 0), (-2, 1), (0, -1), (3, 2)):
-            got = shift_cells(x, dt, dp, theta_wraps=spec.theta_wraps)
+            got = bof.shift_grid(x, dt, dp, theta_wraps=spec.theta_wraps, fill=0.0)
             n_t, n_p = spec.shape[1:]
             for j in range(n_t):
                 for k in range(n_p):

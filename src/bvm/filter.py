@@ -29,7 +29,7 @@ import math
 from dataclasses import asdict, dataclass, fields
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from bvm import _kernels
 from bvm._config_io import checked_kwargs
@@ -57,6 +57,7 @@ __all__ = [
     "information_gain",
     "entropy_and_information_gain",
     "shift_state",
+    "shift_grid",
     "STATE_CHANGE_TOL",
     "P_STILL_UNIFORM",
     "velocity_prior",
@@ -659,18 +660,27 @@ def shift_state(state: NDArray, spec: GridSpec, d_theta_cells: int, d_phi_cells:
     config = FilterConfig() if config is None else config
     state = np.asarray(state, dtype=np.float32)
     res = np.empty_like(state) if out is None else out
-    tmp = np.roll(state, -d_theta_cells, axis=3) if spec.theta_wraps else _shift_fill(
-        state, d_theta_cells, 3, config)
-    res[...] = _shift_fill(tmp, d_phi_cells, 4, config)
+    prior = _prior_joint(config).astype(np.float32)[:, :, None, None, None]
+    res[...] = shift_grid(state, d_theta_cells, d_phi_cells, theta_wraps=spec.theta_wraps, fill=prior)
     return res
 
 
-def _shift_fill(x: NDArray, s: int, axis: int, config: FilterConfig) -> NDArray:
-    """``out[idx] = x[idx + s]`` along ``axis``; indices that fall outside get the prior."""
+def shift_grid(x: NDArray, d_theta_cells: int, d_phi_cells: int, *, theta_wraps: bool,
+               fill: ArrayLike) -> NDArray:
+    """``out[..., j, k] = x[..., j + d_theta_cells, k + d_phi_cells]`` over the last two axes
+    (azimuth, elevation) of any per-cell array: the map's rotation (:func:`shift_state`, and what
+    the loop keeps beside the map). Azimuth wraps when ``theta_wraps``; cells shifted in from
+    outside get ``fill`` (broadcast against ``x``). May return ``x`` itself when nothing moves."""
+    tmp = np.roll(x, -d_theta_cells, axis=-2) if theta_wraps else _shift_fill(x, d_theta_cells, -2, fill)
+    return _shift_fill(tmp, d_phi_cells, -1, fill)
+
+
+def _shift_fill(x: NDArray, s: int, axis: int, fill: ArrayLike) -> NDArray:
+    """``out[idx] = x[idx + s]`` along ``axis``; indices that fall outside get ``fill``."""
     if s == 0:
         return x
     out = np.empty_like(x)
-    out[...] = _prior_joint(config).astype(np.float32)[:, :, None, None, None]
+    out[...] = fill
     n = x.shape[axis]
     if abs(s) < n:
         src = [slice(None)] * x.ndim

@@ -70,8 +70,10 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from bvm.filter import shift_grid
 
-__all__ = ["RANGED_MIN_RATIO", "UNKNOWN", "FREE", "ranged_surface", "newest_finding", "shift_cells", "AuditoryLedger"]
+
+__all__ = ["RANGED_MIN_RATIO", "UNKNOWN", "FREE", "ranged_surface", "newest_finding", "AuditoryLedger"]
 
 #: Smallest likelihood ratio P(Z|O=1) / P(Z|O=0) of a vision frame's cell that counts as a ranged
 #: surface (dimensionless; a stereo reading's measured cell is far above it, its free cells below 1).
@@ -168,29 +170,6 @@ def _take_back_kernel(found, A, occ_state, p_clip, cells, p_new):  # pragma: no 
     return n
 
 
-def shift_cells(x: NDArray, d_theta_cells: int, d_phi_cells: int, *, theta_wraps: bool,
-                fill: float = 0.0) -> NDArray:
-    """``out[:, j, k] = x[:, j + d_theta_cells, k + d_phi_cells]`` (the map's rotation, ``bof.shift_state``,
-    for a per-cell array ``(n_rho, n_theta, n_phi)``); azimuth wraps when ``theta_wraps``, cells shifted in
-    from outside get ``fill``."""
-    out = x
-    for axis, s, wraps in ((1, d_theta_cells, theta_wraps), (2, d_phi_cells, False)):
-        if s == 0:
-            continue
-        if wraps:
-            out = np.roll(out, -s, axis=axis)
-            continue
-        shifted = np.full_like(out, fill)
-        n = out.shape[axis]
-        if abs(s) < n:
-            src = [slice(None)] * 3
-            dst = [slice(None)] * 3
-            src[axis], dst[axis] = (slice(s, n), slice(0, n - s)) if s > 0 else (slice(0, n + s), slice(-s, n))
-            shifted[tuple(dst)] = out[tuple(src)]
-        out = shifted
-    return out
-
-
 class AuditoryLedger:
     """The ledger ``A`` of the module docstring, kept by :class:`bvm.loop.PerceptionLoop`."""
 
@@ -229,7 +208,7 @@ class AuditoryLedger:
         if not vision:
             return np.zeros(0, np.intp), np.zeros(0, np.float64)
         found = newest_finding([ranged_surface(lik, min_ratio=self.min_ratio) for lik in vision])
-        self.K = np.where(found != UNKNOWN, found, self.K)
+        self.K = newest_finding([self.K, found])
         if self.empty:
             return np.zeros(0, np.intp), np.zeros(0, np.float64)
         n_max = int(np.count_nonzero(found != UNKNOWN)) * self.shape[0]
@@ -243,5 +222,5 @@ class AuditoryLedger:
         in from outside the grid are unknown."""
         if (d_theta_cells, d_phi_cells) == (0, 0):
             return
-        self.A = shift_cells(self.A, d_theta_cells, d_phi_cells, theta_wraps=theta_wraps)
-        self.K = shift_cells(self.K[None], d_theta_cells, d_phi_cells, theta_wraps=theta_wraps, fill=UNKNOWN)[0]
+        self.A = shift_grid(self.A, d_theta_cells, d_phi_cells, theta_wraps=theta_wraps, fill=0.0)
+        self.K = shift_grid(self.K, d_theta_cells, d_phi_cells, theta_wraps=theta_wraps, fill=UNKNOWN)
