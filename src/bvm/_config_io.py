@@ -34,13 +34,29 @@ from __future__ import annotations
 import dataclasses
 import json
 import numbers
+import tomllib
 import types
 import typing
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["checked_kwargs", "checked_value", "read_format_json"]
+__all__ = ["checked_kwargs", "checked_value", "read_format_json", "read_toml"]
+
+
+def read_toml(path: str | Path, *, what: str, error: type[Exception]) -> dict[str, Any]:
+    """The table of a TOML file; errors name the file.
+
+    ``what`` names the kind of file (e.g. ``"scenario"``); ``FileNotFoundError`` for a missing
+    file, ``error`` (the caller's exception class) for one that is not valid TOML.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(f"{what} file not found: {p}")
+    try:
+        return tomllib.loads(p.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{p}: not valid TOML: {exc}") from None
 
 
 def read_format_json(path: str | Path, *, fmt: str, what: str, remedy: str) -> dict[str, Any]:

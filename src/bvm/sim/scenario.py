@@ -28,13 +28,13 @@ a uniform draw in ``[0, start_jitter_s]`` seconds) and ``shuffle`` (the files pl
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from bvm._config_io import read_toml
 from bvm.datasets import data_dir
 from bvm.geometry import direction_to_angles
 from bvm.sim.config import SimConfig
@@ -151,12 +151,7 @@ def default_scenario_path(name: str) -> Path:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario TOML file; raises ``ScenarioError`` naming the bad key."""
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"scenario file not found: {path}")
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from exc
+    data = read_toml(path, what="scenario", error=ScenarioError)
     return parse_scenario(data, source=str(path))
 
 

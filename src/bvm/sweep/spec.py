@@ -38,12 +38,12 @@ from __future__ import annotations
 
 import itertools
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bvm._config_io import read_toml
 from bvm.experiment.config import ExperimentConfig
 from bvm.sweep.keys import SweepError, apply_overrides, check_key
 from bvm.sweep.stats import DEFAULT_CONFIDENCE, DEFAULT_RESAMPLES
@@ -239,13 +239,7 @@ def parse_sweep(raw: Mapping[str, Any], *, name: str = "sweep", path: str | None
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and parse a sweep file (a relative ``scenario`` path is taken relative to the file)."""
     p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"sweep file not found: {p}")
-    try:
-        raw = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise SweepError(f"{p}: not valid TOML: {exc}") from None
-    raw = _resolve_scenario_paths(raw, p.parent)
+    raw = _resolve_scenario_paths(read_toml(p, what="sweep", error=SweepError), p.parent)
     try:
         return parse_sweep(raw, name=p.stem, path=str(p.resolve()))
     except SweepError as exc:
