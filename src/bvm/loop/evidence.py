@@ -97,7 +97,7 @@ def _find_kernel(lik, min_ratio, out):  # pragma: no cover - compiled; tested ag
                 r = lik[1, i, j, k] / lik[0, i, j, k] if lik[0, i, j, k] > 0 else np.inf
                 if r > best:
                     best, arg = r, i
-            out[j, k] = arg if best >= min_ratio else (-2 if best < 1.0 else -1)
+            out[j, k] = arg if best >= min_ratio else (FREE if best < 1.0 else UNKNOWN)
 
 
 def ranged_surface(likelihood: NDArray[np.floating], *, min_ratio: float = RANGED_MIN_RATIO) -> NDArray[np.intp]:
@@ -129,7 +129,7 @@ def _explain_kernel(lik, K, A, out):  # pragma: no cover - compiled; tested agai
         for j in range(n_t):
             for k in range(n_p):
                 f = K[j, k]
-                if (f >= 0 and i != f) or f == -2:
+                if (f >= 0 and i != f) or f == FREE:
                     out[0, i, j, k] = 1.0
                     out[1, i, j, k] = 1.0
                     any_explained = True
@@ -150,7 +150,7 @@ def _take_back_kernel(found, A, occ_state, p_clip, cells, p_new):  # pragma: no 
     for j in range(n_t):
         for k in range(n_p):
             f = found[j, k]
-            if f == -1:
+            if f == UNKNOWN:
                 continue
             for i in range(n_rho):
                 if i == f or A[i, j, k] <= 0.0:
