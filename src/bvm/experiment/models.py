@@ -32,7 +32,7 @@ from bvm.vision.calibration import sigma_min_from_reprojection
 
 __all__ = ["SIM_REPROJECTION_ERROR_PX", "CALIBRATION_SOUNDS", "vision_config", "front_end_config", "matcher_config", "binaural_model", "calibration_path",
            "shipped_calibration_path", "calibrate_sim_model", "sim_calibration_plan", "SIM_AUDIO_BLOCK_S",
-           "RUN_TIME_AUDITION_FIELDS", "run_audition_config", "run_binaural_model"]
+           "RUN_TIME_AUDITION_FIELDS", "run_audition_config", "run_binaural_model", "SIM_MIN_CUES"]
 
 #: Largest stereo error of the simulated pair in pixels (sub-pixel SGBM on rendered images).
 SIM_REPROJECTION_ERROR_PX = 0.5
@@ -41,6 +41,11 @@ SIM_AUDIO_BLOCK_S = 0.2
 #: Sound detection threshold of the simulated head, dB re 1 Pa at the ear (about 44 dB SPL): the
 #: rooms' ambient noise (40 dB SPL at 2.4 m) stays below it, speech and noise bursts exceed it.
 SIM_DETECTION_LEVEL_DBFS = -50.0
+#: Fewest selected cues in a block the simulator's runs use (bvm equations): from this count on,
+#: at most 10 % of the blocks of each octave of cue counts localise more than 25 deg off, on the
+#: calibration talker at azimuths between the calibration sites (``benchmarks/bench_audition_gate.py``,
+#: :func:`bvm.audition.reliability.min_reliable_cues`). Fewer cues are often front-back mirrored.
+SIM_MIN_CUES = 69
 #: Azimuth step of the calibration sites on the measured set, degrees.
 SITE_STEP_DEG = 2
 #: Speech used to calibrate the binaural model (held out from every scenario).
@@ -126,14 +131,15 @@ def binaural_model(ears: EarConfig, *, progress: bool = True, equations: str = "
     """The binaural model of the simulated ``ears``: shipped, cached, or calibrated now (and cached).
 
     ``equations="printed"``: Fig. 6 as printed for question 1, the broad density for "no source"
-    and no elevation limit (docs/design.md, "Departures from the printed equations").
+    and no elevation limit (docs/design.md, "Departures from the printed equations"), with the
+    calibration's cue gate; ``"bvm"``: the gate :data:`SIM_MIN_CUES`.
     """
     _check_equations(equations)
     model = _calibrated_model(ears, progress=progress)
     if equations == "printed":
-        model = replace(model, config=replace(model.config, no_source_density="broad", elevation_margin_deg=180.0,
-                                              neck_elevation_limit_deg=90.0))
-    return model
+        return replace(model, config=replace(model.config, no_source_density="broad", elevation_margin_deg=180.0,
+                                             neck_elevation_limit_deg=90.0))
+    return replace(model, config=replace(model.config, min_cues=SIM_MIN_CUES))
 
 
 def run_audition_config(audition: AuditionConfig | None, ears: EarConfig, *, equations: str = "bvm") -> AuditionConfig:

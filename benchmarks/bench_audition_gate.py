@@ -1,0 +1,84 @@
+"""The simulator's detection gate ``min_cues`` from calibration sounds at held-out directions (issue 11).
+
+Run: ``python benchmarks/bench_audition_gate.py`` (``BVM_BENCH_QUICK=1``: every 4th direction,
+one SNR). The simulator's binaural model (calibrated every 2 deg of azimuth on its ears' HRIRs)
+localises the calibration talker's sentences (never played in a scenario) from the odd-degree
+azimuths it was not calibrated at, in half-overlapping 0.2 s blocks with white sensor noise at
+10, 20 and 30 dB (:func:`bvm.audition.reliability.measure_block_errors`). Printed: the gross-error
+rate (error > 25 deg) per octave of cue counts, the gate :func:`~bvm.audition.reliability.min_reliable_cues`
+derives from it, the gate the simulator runs with (``bvm.experiment.models.SIM_MIN_CUES``), and
+the localisation rate in blocks per second against one front-end pass over the same blocks.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from bvm.audition import BinauralFrontEnd, load_sound
+from bvm.audition.reliability import gross_error_rates, measure_block_errors, min_reliable_cues
+from bvm.datasets import data_path
+from bvm.experiment import resolve_scenario
+from bvm.experiment.models import CALIBRATION_SOUNDS, SIM_AUDIO_BLOCK_S, SIM_MIN_CUES, binaural_model, front_end_config
+from bvm.hrtf import HRIRSet
+from bvm.sim.ears import load_hrirs
+
+#: Source distance of the test renderings, metres (the shipped sets hold one measured distance).
+TEST_DISTANCE_M = 1.5
+#: Cue counts whose octave rates are printed.
+SHOWN_COUNTS = (8, 16, 32, 48, 56, 64, 80, 96, 128, 192, 256)
+SEED = 0
+
+
+def main() -> None:
+    quick = os.environ.get("BVM_BENCH_QUICK") == "1"
+    ears = resolve_scenario("single_speaker").sim.ears
+    model = binaural_model(ears, progress=False)
+    front_end = BinauralFrontEnd(replace(front_end_config(model), min_cues=1))
+    hrirs = load_hrirs(ears.hrtf, ears.sphere_radius_m)
+    if not isinstance(hrirs, HRIRSet):
+        raise RuntimeError("the benchmark needs a measured HRIR set (held-out directions between calibration sites)")
+    deg = np.rint(np.degrees(hrirs.azimuth)).astype(int)
+    held_out = np.flatnonzero((deg % 2 == 1) & (np.abs(hrirs.elevation) < 1e-6))
+    if quick:
+        held_out = held_out[::4]
+    sounds = [load_sound(data_path("sounds", name)) for name in CALIBRATION_SOUNDS]
+    snr = (20.0,) if quick else (10.0, 20.0, 30.0)
+    t0 = time.perf_counter()
+    errs = measure_block_errors(model, front_end, hrirs, sounds, azimuths_rad=hrirs.azimuth[held_out], snr_db=snr,
+                                block_s=SIM_AUDIO_BLOCK_S, distance_m=TEST_DISTANCE_M, rng=np.random.default_rng(SEED))
+    elapsed = time.perf_counter() - t0
+    counts, rates, n = gross_error_rates(errs.n_cues, errs.error_deg)
+    print(f"{held_out.size} held-out azimuths x {len(sounds)} sentences x SNR {snr} dB: {errs.n_cues.size} detected blocks")
+    print("| cues N | blocks with N..2N-1 cues | gross errors (> 25 deg) | median error (deg) |")
+    print("|---|---|---|---|")
+    for c in SHOWN_COUNTS:
+        i = np.searchsorted(counts, c)
+        if i < counts.size:
+            m = (errs.n_cues >= counts[i]) & (errs.n_cues < 2 * counts[i])
+            print(f"| {counts[i]} | {n[i]} | {rates[i]:.3f} | {np.median(errs.error_deg[m]):.1f} |")
+    gate = min_reliable_cues(errs.n_cues, errs.error_deg)
+    kept = errs.n_cues >= SIM_MIN_CUES
+    print(f"derived min_cues = {gate}; the simulator runs with SIM_MIN_CUES = {SIM_MIN_CUES}: it keeps "
+          f"{kept.mean():.1%} of the blocks, {np.mean(errs.error_deg[kept] > 25.0):.3f} of them gross errors "
+          f"(all blocks: {np.mean(errs.error_deg > 25.0):.3f})")
+    # baseline in the same run: the front end alone over the same number of blocks
+    sig, fs = sounds[0]
+    block = np.stack([sig[: int(SIM_AUDIO_BLOCK_S * fs)]] * 2)
+    n_fe = 50
+    f0 = time.perf_counter()
+    for _ in range(n_fe):
+        front_end.process(block, fs)
+    fe_rate = n_fe / (time.perf_counter() - f0)
+    rate = errs.n_blocks / elapsed
+    print("| stage | blocks/s | ratio to the front end alone |")
+    print("|---|---|---|")
+    print(f"| render + front end + localise | {rate:.0f} | {rate / fe_rate:.2f} |")
+    print(f"| front end alone (baseline) | {fe_rate:.0f} | 1.00 |")
+
+
+if __name__ == "__main__":
+    main()
