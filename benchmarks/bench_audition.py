@@ -13,9 +13,11 @@ default ``tempering="front_back_error"``, the ITD, ILD and ILD front-back weight
 capped site error, leave one head out inside the pool, then scaled for the log score). The front
 end of calibration and test alike: the block ITD over every loud cell (``itd_cells="loud"``) and
 onset-weighted ILDs (``ild_onset_db=3``); four anechoic and four room blocks per head variant and
-site (``BVM_BENCH_BLOCKS``), and the pool model a mixture over the pooled table and one table per
+site (``BVM_BENCH_BLOCKS``), the pool model a mixture over the pooled table and one table per
 pool head and condition (``BVM_BENCH_MIXTURE=heads_rooms``,
-:class:`~bvm.audition.multicondition.MixturePlan`); the environment variables below switch each back.
+:class:`~bvm.audition.multicondition.MixturePlan`), every pool learnt from its blocks and their
+left-right mirror images (``BVM_BENCH_MIRROR=1``, ``calibrate_pool(mirror_ears=True)``); the
+environment variables below switch each back.
 Test signals: the "aew" talker and ``arctic_a0010`` (never used for calibration), one 0.5 s
 block per trial, every 5 deg of the horizontal plane (2 deg off the sites on the 1-deg QU
 set), anechoic and in random rooms of RT60 0.3 and 0.6 s (image-source model through the
@@ -88,6 +90,13 @@ BENCH_CONFIG = AuditionConfig(itd_cells=os.environ.get("BVM_BENCH_ITD_CELLS", "l
 MIXTURE_NAME = os.environ.get("BVM_BENCH_MIXTURE", "heads_rooms")
 MIXTURE = None if MIXTURE_NAME == "none" else MixturePlan(groups=MIXTURE_NAME)
 CAL_BLOCKS = tuple(int(v) for v in os.environ.get("BVM_BENCH_BLOCKS", "4,4").split(","))
+#: ``BVM_BENCH_MIRROR``: ``1`` (default here) calibrates every pool on its blocks and their left-right
+#: mirror images (``calibrate_pool(mirror_ears=True)``); ``0``: the blocks alone (the library default
+#: and the earlier benchmark).
+MIRROR_NAME = os.environ.get("BVM_BENCH_MIRROR", "1")
+if MIRROR_NAME not in ("0", "1"):
+    raise ValueError(f"BVM_BENCH_MIRROR must be 0 or 1, got {MIRROR_NAME!r}")
+MIRROR = MIRROR_NAME == "1"
 if len(CAL_BLOCKS) != 2:
     raise ValueError(f"BVM_BENCH_BLOCKS must be 'anechoic,room' block counts, got {CAL_BLOCKS}")
 #: ``BVM_BENCH_PARTS``: comma-separated parts of :func:`main` to run (default all):
@@ -279,7 +288,7 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
             continue
         pool = [k for k in heads if k != test_name and k not in POOL_EXCLUDE]
         model = calibrate_pool([], [], config=cfg, plan=plan, samples=CueSamples.concat([samples[k] for k in pool]),
-                               tempering=TEMPERING, mixture=MIXTURE)
+                               tempering=TEMPERING, mixture=MIXTURE, mirror_ears=MIRROR)
         info.setdefault("weights", {})[test_name] = (model.itd_weight, model.ild_weight, model.fb_weight)
         rng = np.random.default_rng(11)
         radius = fit_woodworth_radius([_test_set(heads[k], k) for k in pool], cal_speech, rng)
@@ -318,7 +327,7 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
         stab.append((test_name, *stability(model, t, idx, tests, rng)))
         print(f"  (progress) stability {test_name}: {tuple(round(v, 2) for v in stab[-1][1:])}", flush=True)
     if not FOLDS or "QU KEMAR" in FOLDS:  # QU as a head of the calibration: the pool of all heads
-        model = calibrate_pool([], [], config=cfg, plan=plan, tempering=TEMPERING, mixture=MIXTURE,
+        model = calibrate_pool([], [], config=cfg, plan=plan, tempering=TEMPERING, mixture=MIXTURE, mirror_ears=MIRROR,
                                samples=CueSamples.concat([samples[k] for k in heads if k not in POOL_EXCLUDE]))
         info["in_pool"] = _own_test(model, heads["QU KEMAR"])
     return rows, stab, info
@@ -364,7 +373,7 @@ def own_head() -> tuple[float, float, float, int]:
                          spectral_sd_db=0.5, per_direction_sd_db=0.25,
                          anechoic_blocks=CAL_BLOCKS[0], room_blocks=CAL_BLOCKS[1])
     cal = [(s, FS) for s in _sounds(CAL_SOUNDS)] + [(0.1 * pink_noise(int(PINK_S * FS), PINK_SEED), FS)]
-    model = calibrate_pool([qu], cal, config=cfg, plan=plan, tempering=TEMPERING, mixture=MIXTURE)
+    model = calibrate_pool([qu], cal, config=cfg, plan=plan, tempering=TEMPERING, mixture=MIXTURE, mirror_ears=MIRROR)
     return _own_test(model, qu)
 
 
@@ -591,7 +600,7 @@ def main() -> None:
     print(f"bvm binaural audition benchmark{' (quick)' if QUICK else ''}; times are median CPU time "
           f"of one thread (time.process_time); itd_cells={BENCH_CONFIG.itd_cells}, "
           f"ild_onset_db={BENCH_CONFIG.ild_onset_db}, pool tempering {TEMPERING}, mixture {MIXTURE_NAME}, "
-          f"calibration blocks (anechoic, room) {CAL_BLOCKS}")
+          f"calibration blocks (anechoic, room) {CAL_BLOCKS}, mirror images {MIRROR}")
     if _part("speed"):
         rows = speed()
         print("\n| speed | ours | baseline (SciPy / direct NumPy) | ratio |\n|---|---|---|---|")

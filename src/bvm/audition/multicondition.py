@@ -142,6 +142,23 @@ class CueSamples:
         return CueSamples(self.site_azimuth, self.head_names, self.site[rows], self.head[rows], self.rt60_s[rows],
                           self.snr_db[rows], self.itd_s[rows], self.ild_db[rows])
 
+    def with_mirror_images(self) -> "CueSamples":
+        """These blocks and their left-right mirror images, each image with its block's head, room and SNR.
+
+        Swapping the ears of a head gives a head as plausible as the original, heard from the
+        mirror direction: a block at site azimuth ``theta`` becomes one at ``-theta`` with
+        ``tau -> -tau`` and ``Delta L_k -> -Delta L_k`` (both signed right minus left). On the
+        sites ``theta_s = -pi + s 2pi / n`` the mirror of site ``s`` is site ``(n - s) mod n``.
+        The statistics learnt from the union are then left-right (anti)symmetric: a pool head's
+        own asymmetry (ears not level, head turned on its mount) is averaged out instead of being
+        taught to every head the model will hear.
+        """
+        n = self.site_azimuth.size
+        return CueSamples(self.site_azimuth, self.head_names, np.concatenate([self.site, (n - self.site) % n]),
+                          np.concatenate([self.head, self.head]), np.concatenate([self.rt60_s, self.rt60_s]),
+                          np.concatenate([self.snr_db, self.snr_db]), np.concatenate([self.itd_s, -self.itd_s]),
+                          np.concatenate([self.ild_db, -self.ild_db]))
+
 
 @dataclass(frozen=True)
 class MixturePlan:
@@ -529,7 +546,8 @@ def _table_model(tables: tuple[NDArray[np.float64], ...], site_azimuth: NDArray[
 def calibrate_pool(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple[NDArray[np.float64], float]], *,
                    config: AuditionConfig | None = None, plan: ConditionPlan | None = None,
                    samples: CueSamples | None = None, progress: bool = False,
-                   tempering: str = "log_score", mixture: MixturePlan | None = None) -> BinauralSensorModel:
+                   tempering: str = "log_score", mixture: MixturePlan | None = None,
+                   mirror_ears: bool = False) -> BinauralSensorModel:
     """A horizontal-plane model learned from ``heads`` x conditions (see the module docstring).
 
     ``samples``: reuse cues from :func:`simulate_cues` (same ``config`` and ``plan``).
@@ -540,6 +558,9 @@ def calibrate_pool(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple
     :class:`~bvm.audition.model.MixtureSensorModel`: the pooled table (component 0, prior
     ``mixture.pooled_prior``) and one table per group of blocks (:meth:`MixturePlan.group_masks`,
     :func:`group_tables`), every component with the weights fitted on the pooled table.
+    ``mirror_ears``: learn from every block and its left-right mirror image
+    (:meth:`CueSamples.with_mirror_images`: the tables, the tempering and the groups all see
+    both); ``False`` (default) uses the blocks as simulated.
     """
     config = AuditionConfig() if config is None else config
     plan = ConditionPlan() if plan is None else plan
@@ -549,6 +570,10 @@ def calibrate_pool(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple
         samples = simulate_cues(heads, sounds, config=config, plan=plan, progress=progress)
     if samples.site.size == 0:
         raise ValueError("no block was detected: check the sounds' levels and the plan's SNRs")
+    if not isinstance(mirror_ears, bool):
+        raise TypeError(f"mirror_ears must be True or False, got {mirror_ears!r}")
+    if mirror_ears:
+        samples = samples.with_mirror_images()
     if tempering not in ("log_score", "front_back", "front_back_error"):
         raise ValueError(f"tempering must be 'log_score', 'front_back' or 'front_back_error', got {tempering!r}")
     if tempering != "log_score":
@@ -560,7 +585,7 @@ def calibrate_pool(heads: Sequence[HRIRSet | SphereHead], sounds: Sequence[tuple
     weights = (w_itd, w_ild, w_fb)
     info = {"source": "multi-condition", "heads": list(samples.head_names),
             "n_blocks": int(samples.site.size), "n_sounds": len(sounds),
-            "tempering": tempering, "tempering_log_score": score, "plan": plan.to_dict()}
+            "tempering": tempering, "tempering_log_score": score, "plan": plan.to_dict(), "mirror_ears": mirror_ears}
     delta = _range_delta(config, plan)
     if mixture is None:
         return _table_model(pooled, samples.site_azimuth, config, plan, weights, json.dumps(info), delta)
