@@ -17,7 +17,10 @@ stores the block cues of the front end. :func:`calibrate_pool` learns from them
   ``P(X = site | Z) ~ exp(w_itd lr_itd + w_ild lr_ild)``, each head of the pool scored by
   tables fitted without it (leave one head out inside the calibration data);
 
-and builds a :class:`~bvm.audition.model.BinauralSensorModel` on a 1-degree azimuth table
+optionally (``mirror_ears=True``) from every block and its left-right mirror image
+(:meth:`CueSamples.with_mirror_images`), so that the tables are left-right symmetric and no pool
+head's own asymmetry is taught to the heads the model will hear; and builds a
+:class:`~bvm.audition.model.BinauralSensorModel` on a 1-degree azimuth table
 (sites interpolated periodically) with the rigid-sphere range dependence of the ILD for the
 table distances, as :func:`bvm.audition.calibration.calibrate` does. With a
 :class:`MixturePlan` it builds a :class:`~bvm.audition.model.MixtureSensorModel` instead: the
