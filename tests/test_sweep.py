@@ -148,14 +148,14 @@ def test_shipped_paper_comparison_is_valid():
     assert {r.config.duration_s for r in runs} == {30.0} and {r.config.scenario for r in runs} == {"single_speaker"}
 
 
-def test_shipped_twenty_seed_sweep_is_valid():
+def test_shipped_thirty_seed_sweep_is_valid():
     from pathlib import Path
 
-    spec = load_sweep(Path(__file__).resolve().parents[1] / "sweeps" / "vision_fused_20_seeds.toml")
+    spec = load_sweep(Path(__file__).resolve().parents[1] / "sweeps" / "vision_fused_30_seeds.toml")
     runs = spec.expand()
-    assert len(runs) == 40
+    assert len(runs) == 60
     assert {r.config.modality for r in runs} == {"vision", "fused"} and {r.config.equations for r in runs} == {"bvm"}
-    assert sorted({r.seed for r in runs}) == list(range(20))
+    assert sorted({r.seed for r in runs}) == list(range(30))
 
 
 def test_shipped_held_out_sweep_is_valid():
