@@ -7,7 +7,7 @@ azimuths it was not calibrated at, in half-overlapping 0.2 s blocks with white s
 10, 20 and 30 dB (:func:`bvm.audition.reliability.measure_block_errors`). Printed: the gross-error
 rate (error > 25 deg) per octave of cue counts, the gate :func:`~bvm.audition.reliability.min_reliable_cues`
 derives from it, the gate the simulator runs with (``bvm.experiment.models.SIM_MIN_CUES``), and
-the localisation rate in blocks per second against one front-end pass over the same blocks.
+the measurement's rate in blocks per second against the front end's frames alone on one of its sentences.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from bvm.audition import BinauralFrontEnd, load_sound
+from bvm.audition import BinauralFrontEnd, load_sound, render_binaural
 from bvm.audition.reliability import gross_error_rates, measure_block_errors, min_reliable_cues
 from bvm.datasets import data_path
 from bvm.experiment import resolve_scenario
@@ -65,20 +65,19 @@ def main() -> None:
     print(f"derived min_cues = {gate}; the simulator runs with SIM_MIN_CUES = {SIM_MIN_CUES}: it keeps "
           f"{kept.mean():.1%} of the blocks, {np.mean(errs.error_deg[kept] > 25.0):.3f} of them gross errors "
           f"(all blocks: {np.mean(errs.error_deg > 25.0):.3f})")
-    # baseline in the same run: the front end alone over the same number of blocks
+    # baseline in the same run: the front end's frames alone on one rendered sentence, per block of the measurement
     sig, fs = sounds[0]
-    block = np.stack([sig[: int(SIM_AUDIO_BLOCK_S * fs)]] * 2)
-    n_fe = 50
+    x = render_binaural(sig, fs, theta=float(hrirs.azimuth[held_out[0]]), phi=0.0, distance_m=TEST_DISTANCE_M,
+                        hrirs=hrirs, noise_db=snr[0], rng=np.random.default_rng(SEED))
+    n_block = int(round(SIM_AUDIO_BLOCK_S / front_end.config.hop_s))
     f0 = time.perf_counter()
-    for _ in range(n_fe):
-        front_end.process(block, fs)
-    fe_rate = n_fe / (time.perf_counter() - f0)
+    n_frames = front_end.frames(x, fs).n_frames
+    fe_rate = max(1, (n_frames - n_block) // (n_block // 2) + 1) / (time.perf_counter() - f0)
     rate = errs.n_blocks / elapsed
     print("| stage | blocks/s | ratio to the front end alone |")
     print("|---|---|---|")
-    print(f"| render + front end + localise | {rate:.0f} | {rate / fe_rate:.2f} |")
-    print(f"| front end alone (baseline) | {fe_rate:.0f} | 1.00 |")
-
+    print(f"| render + front end + aggregate + localise (the measurement) | {rate:.0f} | {rate / fe_rate:.2f} |")
+    print(f"| front end frames alone, same blocks (baseline) | {fe_rate:.0f} | 1.00 |")
 
 if __name__ == "__main__":
     main()
