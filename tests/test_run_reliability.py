@@ -131,6 +131,26 @@ def test_the_demo_stops_cleanly_and_overwrite_clears_the_previous_demo(tmp_path,
                                                      "fig12_information_gain_span.png", "summary.json"]
 
 
+def test_a_signal_inside_a_steps_bookkeeping_still_saves_a_consistent_run(tmp_path, monkeypatch, no_sigterm_kill):
+    # Before: a SIGTERM between a step's diagnostics and its ground-truth bookkeeping left one more
+    # step than in-view record, and saving failed ("times_s (10,) and in_view (9,) differ in shape").
+    in_fov = runner.in_field_of_view
+    calls = []
+
+    def sigterm_at_the_fifth_record(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 5:
+            os.kill(os.getpid(), signal.SIGTERM)  # raised on return, before the record is appended
+        return in_fov(*args, **kwargs)
+
+    monkeypatch.setattr(runner, "in_field_of_view", sigterm_at_the_fifth_record)
+    res = run_experiment(small_config(modality="audio", egomotion=False), tmp_path / "r", figures=False)
+    assert res.interrupted and res.interrupted_by == "SIGTERM"
+    m = json.loads((res.out_dir / "metrics.json").read_text())
+    assert m["steps"] == len(res.diagnostics) == 5
+    assert len((res.out_dir / "diagnostics.csv").read_text().strip().splitlines()) == m["steps"] + 1
+
+
 def test_rates_exclude_the_kernel_compilation(tmp_path, monkeypatch):
     # Before: a first run reported 0.4 Hz because compilation was counted in the loop's wall time.
     compile_s = 1.5

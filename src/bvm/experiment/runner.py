@@ -344,16 +344,26 @@ def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: 
                     if config.viewer_rate_hz is not None else 0)
     total = config.n_steps
 
-    def on_step(d: StepDiagnostics) -> None:
+    booked = [0]  # steps whose ground-truth bookkeeping is complete
+
+    def book(d: StepDiagnostics) -> None:
+        """The step's ground-truth bookkeeping; safe to repeat for a step an interrupt cut short (the
+        world has not moved on since: the interrupt came before the next step)."""
         truth = sim.ground_truth_sources()
         R = sim.R_EH
         for name in speakers:
-            in_view[name].append(in_field_of_view(truth[name][0], R, **fov))
+            if len(in_view[name]) == booked[0]:
+                in_view[name].append(in_field_of_view(truth[name][0], R, **fov))
         last_in_view[columns_in_view(directions, R, **fov)] = d.t
         while pending and d.t + 0.5 / config.rate_hz >= pending[0]:
+            if not (snapshots and snapshots[-1].t_s == d.t):
+                snapshots.append(MapSnapshot(t_s=d.t, occupancy=loop.map.occupancy.copy(), R_EH=R.copy(),
+                                          gaze=d.gaze, outlines=_true_outlines(sim)))
             pending.pop(0)
-            snapshots.append(MapSnapshot(t_s=d.t, occupancy=loop.map.occupancy.copy(), R_EH=R.copy(),
-                                      gaze=d.gaze, outlines=_true_outlines(sim)))
+        booked[0] += 1
+
+    def on_step(d: StepDiagnostics) -> None:
+        book(d)
         if viewer_every and d.step % viewer_every == 0:
             image = vision_src.last_left if vision_src is not None else None
             viewer_frames.append(ViewerFrame(
@@ -385,6 +395,8 @@ def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: 
         if recorder is not None:
             recorder.close(sim)
         diags = tuple(loop.diagnostics) if result is None else result.diagnostics
+        for d in diags[booked[0]:]:  # a step whose bookkeeping an interrupt cut short
+            book(d)
         return _save(config, scenario, out, sim, loop, audio_src, times, diags, snapshots, in_view, last_in_view,
                      viewer_frames, wall, guard.signal_name if interrupted else None, figures)
 
