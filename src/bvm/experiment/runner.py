@@ -367,7 +367,7 @@ def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: 
         if viewer_every and d.step % viewer_every == 0:
             image = vision_src.last_left if vision_src is not None else None
             viewer_frames.append(ViewerFrame(
-                t_s=d.t, occupancy=loop.map.occupancy.copy(), R_EH=R.copy(), gaze=d.gaze,
+                t_s=d.t, occupancy=loop.map.occupancy.copy(), R_EH=sim.R_EH.copy(), gaze=d.gaze,
                 images={"left": image} if image is not None else None,
                 metrics={"information_gain": d.information_gain, "exploration_span": d.span},
             ))
