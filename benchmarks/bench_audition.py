@@ -90,6 +90,8 @@ BENCH_CONFIG = AuditionConfig(itd_cells=os.environ.get("BVM_BENCH_ITD_CELLS", "l
 MIXTURE_NAME = os.environ.get("BVM_BENCH_MIXTURE", "heads_rooms")
 MIXTURE = None if MIXTURE_NAME == "none" else MixturePlan(groups=MIXTURE_NAME)
 CAL_BLOCKS = tuple(int(v) for v in os.environ.get("BVM_BENCH_BLOCKS", "4,4").split(","))
+if len(CAL_BLOCKS) != 2:
+    raise ValueError(f"BVM_BENCH_BLOCKS must be 'anechoic,room' block counts, got {CAL_BLOCKS}")
 #: ``BVM_BENCH_MIRROR``: ``1`` (default here) calibrates every pool on its blocks and their left-right
 #: mirror images (``calibrate_pool(mirror_ears=True)``); ``0``: the blocks alone (the library default
 #: and the earlier benchmark).
@@ -97,8 +99,6 @@ MIRROR_NAME = os.environ.get("BVM_BENCH_MIRROR", "1")
 if MIRROR_NAME not in ("0", "1"):
     raise ValueError(f"BVM_BENCH_MIRROR must be 0 or 1, got {MIRROR_NAME!r}")
 MIRROR = MIRROR_NAME == "1"
-if len(CAL_BLOCKS) != 2:
-    raise ValueError(f"BVM_BENCH_BLOCKS must be 'anechoic,room' block counts, got {CAL_BLOCKS}")
 #: ``BVM_BENCH_PARTS``: comma-separated parts of :func:`main` to run (default all):
 #: speed, accuracy, elevation, distance, own, pauses.
 PARTS = tuple(p.strip() for p in os.environ.get("BVM_BENCH_PARTS", "").split(",") if p.strip())

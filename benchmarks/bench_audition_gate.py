@@ -19,10 +19,11 @@ from dataclasses import replace
 import numpy as np
 
 from bvm.audition import BinauralFrontEnd, load_sound, render_binaural
-from bvm.audition.reliability import gross_error_rates, measure_block_errors, min_reliable_cues
+from bvm.audition.reliability import GROSS_ERROR_TOLERANCE_DEG, gross_error_rates, measure_block_errors, min_reliable_cues
 from bvm.datasets import data_path
 from bvm.experiment import resolve_scenario
-from bvm.experiment.models import CALIBRATION_SOUNDS, SIM_AUDIO_BLOCK_S, SIM_MIN_CUES, binaural_model, front_end_config
+from bvm.experiment.models import (CALIBRATION_SOUNDS, SIM_AUDIO_BLOCK_S, SIM_MIN_CUES, SITE_STEP_DEG, binaural_model,
+                                   front_end_config)
 from bvm.hrtf import HRIRSet
 from bvm.sim.ears import load_hrirs
 
@@ -42,7 +43,8 @@ def main() -> None:
     if not isinstance(hrirs, HRIRSet):
         raise RuntimeError("the benchmark needs a measured HRIR set (held-out directions between calibration sites)")
     deg = np.rint(np.degrees(hrirs.azimuth)).astype(int)
-    held_out = np.flatnonzero((deg % 2 == 1) & (np.abs(hrirs.elevation) < 1e-6))
+    # the directions calibrate_sim_model leaves out (it keeps every SITE_STEP_DEG), on the horizon
+    held_out = np.flatnonzero((deg % SITE_STEP_DEG != 0) & (np.abs(hrirs.elevation) < 1e-6))
     if quick:
         held_out = held_out[::4]
     sounds = [load_sound(data_path("sounds", name)) for name in CALIBRATION_SOUNDS]
@@ -53,7 +55,7 @@ def main() -> None:
     elapsed = time.perf_counter() - t0
     counts, rates, n = gross_error_rates(errs.n_cues, errs.error_deg)
     print(f"{held_out.size} held-out azimuths x {len(sounds)} sentences x SNR {snr} dB: {errs.n_cues.size} detected blocks")
-    print("| cues N | blocks with N..2N-1 cues | gross errors (> 25 deg) | median error (deg) |")
+    print(f"| cues N | blocks with N..2N-1 cues | gross errors (> {GROSS_ERROR_TOLERANCE_DEG:g} deg) | median error (deg) |")
     print("|---|---|---|---|")
     for c in SHOWN_COUNTS:
         i = np.searchsorted(counts, c)
@@ -63,8 +65,8 @@ def main() -> None:
     gate = min_reliable_cues(errs.n_cues, errs.error_deg)
     kept = errs.n_cues >= SIM_MIN_CUES
     print(f"derived min_cues = {gate}; the simulator runs with SIM_MIN_CUES = {SIM_MIN_CUES}: it keeps "
-          f"{kept.mean():.1%} of the blocks, {np.mean(errs.error_deg[kept] > 25.0):.3f} of them gross errors "
-          f"(all blocks: {np.mean(errs.error_deg > 25.0):.3f})")
+          f"{kept.mean():.1%} of the blocks, {np.mean(errs.error_deg[kept] > GROSS_ERROR_TOLERANCE_DEG):.3f} of them "
+          f"gross errors (all blocks: {np.mean(errs.error_deg > GROSS_ERROR_TOLERANCE_DEG):.3f})")
     # baseline in the same run: the front end's frames alone on one rendered sentence, per block of the measurement
     sig, fs = sounds[0]
     x = render_binaural(sig, fs, theta=float(hrirs.azimuth[held_out[0]]), phi=0.0, distance_m=TEST_DISTANCE_M,
