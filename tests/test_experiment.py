@@ -124,6 +124,7 @@ def test_equation_sets_reach_every_model_and_are_saved(tmp_path, equations):
     assert cfg["filter"]["p_still"] == pytest.approx(1.0 / 7.0 if printed else 0.99)
     assert (cfg["vision"]["sigma_reference_m"] is None) == printed
     assert cfg["loop"]["occlusion_prior"] == ("fixed" if printed else "map")
+    assert cfg["loop"]["entropy_gaze"] == ("always" if printed else "with_vision")
     assert cfg["audition"]["no_source_density"] == ("broad" if printed else "mixture")
     assert ExperimentConfig.from_dict(cfg["experiment"]) == res.config
     with pytest.raises(ValueError, match="equations must be one of"):

@@ -258,7 +258,7 @@ def test_measurement_buffer_orders_and_drops() -> None:
 def test_loop_config_validation() -> None:
     assert LoopConfig(modalities=("audition", "vision", "vision")).modalities == ("vision", "audition")
     for bad in ({"rate_hz": 0.0}, {"modalities": ("smell",)}, {"fuse": "mean"}, {"gaze": "random"},
-                {"max_age_s": -1.0}, {"audio_gaze_threshold": 2.0}):
+                {"max_age_s": -1.0}, {"audio_gaze_threshold": 2.0}, {"entropy_gaze": "sometimes"}):
         with pytest.raises(ValueError):
             LoopConfig(**bad)
     with pytest.raises(ValueError, match="unknown"):
@@ -317,6 +317,47 @@ def test_arbitration_rules() -> None:
     assert d.source == "none" and math.isnan(d.pan)
     assert arbitrate(ent, snd, t=0.0, memory=AttentionMemory(), config=LoopConfig(gaze="entropy"),
                      exploration=expl)[0].source == "entropy"
+
+
+def test_audition_alone_turns_to_sounds_and_otherwise_holds() -> None:
+    # Before: with audition alone the entropy policy kept the head moving (85 % of the 0.2 s
+    # blocks of a simulated 30 s run fell in a gaze shift and were dropped), for no new view.
+    from bvm.exploration import GazeTarget
+    from bvm.loop import AuditoryInterest
+
+    ent = GazeTarget(pan=0.2, tilt=0.1, theta=0.2, phi=0.1, index=(0, 1, 2), magnitude=1.0, effort_s=0.1,
+                     n_candidates=1)
+    snd = AuditoryInterest(theta=-0.7, phi=0.0, probability=0.9, t=0.0)
+    audio = LoopConfig(modalities=("audition",))
+    assert not audio.entropy_policy_on and LoopConfig(modalities=("vision",)).entropy_policy_on
+    for gaze in ("explore", "entropy"):
+        d, mem = arbitrate(None, None, t=0.0, memory=AttentionMemory(), config=LoopConfig(modalities=("audition",),
+                           gaze=gaze), exploration=EXPL)
+        assert d.source == "none" and math.isnan(d.pan) and mem == AttentionMemory()
+    d, mem = arbitrate(None, snd, t=0.0, memory=AttentionMemory(), config=audio, exploration=EXPL)
+    assert (d.source, d.pan) == ("audition", -0.7)
+    assert arbitrate(None, snd, t=0.1, memory=mem, config=audio, exploration=EXPL)[0].source == "none"  # inhibited
+    always = LoopConfig(modalities=("audition",), entropy_gaze="always")
+    assert always.entropy_policy_on
+    assert arbitrate(ent, None, t=0.0, memory=AttentionMemory(), config=always, exploration=EXPL)[0].source == "entropy"
+    with pytest.raises(ValueError, match="entropy_gaze"):
+        LoopConfig(entropy_gaze="never")
+
+
+@pytest.mark.parametrize("entropy_gaze", ["with_vision", "always"])
+def test_an_audio_only_loop_commands_the_head_only_toward_sounds(entropy_gaze: str) -> None:
+    rng = np.random.default_rng(11)
+    cfg = LoopConfig(rate_hz=RATE_HZ, egomotion=False, modalities=("audition",), entropy_gaze=entropy_gaze)
+    # the talker stays at -41 deg in the map: each block carries the pose it was heard in
+    talker = [(arr, BinauralFrame(t=fr.t, cues=fr.cues, R_EH=np.eye(3))) for arr, fr in _audio_schedule(rng, 3.0)]
+    loop, head, _ = _make_loop(cfg, None, talker)
+    sources = [d.gaze_source for d in loop.run(30).diagnostics]
+    if entropy_gaze == "with_vision":
+        # one shift to the talker (then inhibited for inhibition_s = 5 s), no entropy shift
+        assert sources.count("audition") == 1 and set(sources) == {"audition", "none"}
+        assert len(head.commands) == 1 and head.commands[0][0] == pytest.approx(math.radians(-41.0), abs=0.1)
+    else:
+        assert "entropy" in sources and len(head.commands) > 1
 
 
 def test_fixation_holds_the_gaze_after_a_shift_but_sound_interrupts():

@@ -11,7 +11,9 @@ demo (``bvm demo``) repeats them on the paper grid. What must hold (paper sectio
   that vision clears once the camera sees the direction empty. This one is checked with the head
   held still (open loop), so that it does not depend on where the gaze happens to be during the
   burst: a horizontal-only binaural calibration hears nothing it can place from far above the
-  head's horizon (``AuditionConfig.elevation_margin_deg``).
+  head's horizon (``AuditionConfig.elevation_margin_deg``). In the closed loop the audio-only
+  head must also hear it: with audition alone it turns to sounds and otherwise holds
+  (``LoopConfig.entropy_gaze``), so the burst does not fall in a gaze shift.
 """
 
 from dataclasses import replace
@@ -106,3 +108,16 @@ def test_noise_burst_leaves_a_false_positive_that_audition_keeps_and_vision_clea
     for _ in range(5):
         m.step(vis.likelihood_from_columns(rho, lam))
     assert float(m.occupancy[window].max()) < 0.2
+
+
+def test_the_audio_only_head_hears_the_burst_and_keeps_it(tmp_path):
+    # Before: the audio-only head explored by entropy and was in a gaze shift for 84 % of its
+    # blocks (dropped by saccadic suppression); in 6 of 10 seeds, seed 1 among them, the whole
+    # 0.8 s burst fell in a shift and never reached the map (its direction stayed at 0.50).
+    # On the paper grid, as those runs: where the head is at 9.8 s depends on every earlier step.
+    cfg = ExperimentConfig(modality="audio", duration_s=12.0, seed=1)
+    res = run_experiment(cfg, tmp_path / "audio", figures=False)
+    assert res.metrics["auditory_scores"]["marked_source_max"] > 0.8
+    assert {d.gaze_source for d in res.diagnostics} <= {"audition", "none"}
+    heard = np.mean([dict(d.n_readings)["audition"] > 0 for d in res.diagnostics if d.t > 1.0])
+    assert heard > 0.4

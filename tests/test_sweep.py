@@ -33,6 +33,7 @@ from bvm.sweep.stats import bootstrap_band
     ({"loop.gaze": "stare"}, r"loop\.gaze: gaze must be one of"),
     ({"loop.modalities": ["vision"]}, "follows the experiment's 'modality'"),
     ({"loop.occlusion_prior": "fixed"}, "follows the experiment's 'equations'"),
+    ({"loop.entropy_gaze": "always"}, "follows the experiment's 'equations'"),
     ({"audition.n_bands": 0}, r"audition\.n_bands: n_bands must be a positive integer"),
     ({"audition.n_bands": 2.5}, r"audition\.n_bands must be an integer, got 2\.5"),
     ({"modality": "smell"}, "modality must be one of"),

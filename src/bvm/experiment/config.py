@@ -37,6 +37,7 @@ EQUATION_SETS = ("bvm", "printed")
 LOOP_FIELDS_SET_BY_EXPERIMENT: dict[str, str] = {
     "rate_hz": "rate_hz", "modalities": "modality", "egomotion": "egomotion",
     "min_fixation_s": "min_fixation_s", "occlusion_prior": "equations", "explain_away": "equations",
+    "entropy_gaze": "equations",
 }
 
 
@@ -80,7 +81,8 @@ class ExperimentConfig:
         marginal prediction, Fig. 6 with the broad density for "no source" and no elevation
         limit, eq. 10 with one ``sigma_min`` at every distance and the occlusion model with its
         fixed prior ``u`` for every cell and audition's evidence kept where vision ranges a surface
-        (``explain_away="off"``; the comparison baseline of ``benchmarks/bench_memory.py``).
+        (``explain_away="off"``), and the entropy policy moving the head with audition alone
+        (``entropy_gaze="always"``; the comparison baseline of ``benchmarks/bench_memory.py``).
     filter : FilterConfig or None
         The Bayesian Occupancy Filter's parameters; None: the equation set's (``FilterConfig()``,
         the still velocity prior and joint prediction chosen by measurement, or
@@ -175,7 +177,8 @@ class ExperimentConfig:
         return replace(LoopConfig() if self.loop is None else self.loop, rate_hz=self.rate_hz,
                        modalities=self.modalities, egomotion=self.egomotion, min_fixation_s=self.min_fixation_s,
                        occlusion_prior="fixed" if self.equations == "printed" else "map",
-                       explain_away="off" if self.equations == "printed" else "vision")
+                       explain_away="off" if self.equations == "printed" else "vision",
+                       entropy_gaze="always" if self.equations == "printed" else "with_vision")
 
     @property
     def n_steps(self) -> int:

@@ -358,7 +358,7 @@ def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: 
         while pending and d.t + 0.5 / config.rate_hz >= pending[0]:
             if not (snapshots and snapshots[-1].t_s == d.t):
                 snapshots.append(MapSnapshot(t_s=d.t, occupancy=loop.map.occupancy.copy(), R_EH=R.copy(),
-                                          gaze=d.gaze, outlines=_true_outlines(sim)))
+                                          gaze=_looked_at(d), outlines=_true_outlines(sim)))
             pending.pop(0)
         booked[0] += 1
 
@@ -367,7 +367,7 @@ def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: 
         if viewer_every and d.step % viewer_every == 0:
             image = vision_src.last_left if vision_src is not None else None
             viewer_frames.append(ViewerFrame(
-                t_s=d.t, occupancy=loop.map.occupancy.copy(), R_EH=sim.R_EH.copy(), gaze=d.gaze,
+                t_s=d.t, occupancy=loop.map.occupancy.copy(), R_EH=sim.R_EH.copy(), gaze=_looked_at(d),
                 images={"left": image} if image is not None else None,
                 metrics={"information_gain": d.information_gain, "exploration_span": d.span},
             ))
@@ -409,7 +409,7 @@ def _save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: Simulato
     each (theta, phi) direction was last in the camera's view, seconds."""
     if diags and (not snapshots or snapshots[-1].t_s < diags[-1].t):
         snapshots.append(MapSnapshot(t_s=diags[-1].t, occupancy=loop.map.occupancy.copy(), R_EH=sim.R_EH.copy(),
-                                  gaze=diags[-1].gaze, outlines=_true_outlines(sim)))
+                                  gaze=_looked_at(diags[-1]), outlines=_true_outlines(sim)))
     loop.map.save(out / "map.h5")
     _write_diagnostics(out / "diagnostics.csv", diags)
     with atomic_file(out / "snapshots.npz") as fh:
@@ -509,6 +509,11 @@ def _memory_and_audition(cfg: ExperimentConfig, scenario: Scenario, loop: Percep
         out["auditory_scores"] = {k: (None if math.isnan(v) else v) for k, v in aud.items()}
         out["auditory_scores"]["sources"] = names
     return out
+
+
+def _looked_at(d: StepDiagnostics) -> tuple[float, float]:
+    """The step's commanded gaze, or its heading when nothing was commanded (the head stayed)."""
+    return d.gaze if all(math.isfinite(a) for a in d.gaze) else d.heading
 
 
 def _write_diagnostics(path: Path, diags: tuple[StepDiagnostics, ...]) -> None:

@@ -12,6 +12,10 @@ The rule (``LoopConfig.gaze``):
   is fixated once, after which the entropy policy explores its surroundings, and again
   only after the inhibition has expired). Otherwise the entropy target.
 
+Without a field of view to direct (``LoopConfig.entropy_gaze = "with_vision"`` and no vision
+among the modalities) the entropy rule gives no command (``source = "none"``): the head
+finishes its last shift and stays until a sound takes the gaze.
+
 Fixations: with ``min_fixation_s > 0`` every gaze shift is followed by a fixation. After a
 command the entropy rule repeats it (``source = "hold"``) for the shift's travel time (the
 rotation effort from the heading) plus ``min_fixation_s``, so the head dwells where it
@@ -72,8 +76,8 @@ class GazeDecision:
     """The commanded gaze: joint angles (radians) and which rule chose them.
 
     ``source`` is ``"entropy"``, ``"audition"``, ``"hold"`` (a fixation repeating the last
-    command) or ``"none"`` (gaze ``"fixed"``, then the
-    angles are NaN).
+    command) or ``"none"`` (no command: gaze ``"fixed"``, or no sound takes the gaze while the
+    entropy policy is off, :attr:`LoopConfig.entropy_policy_on`; then the angles are NaN).
     """
 
     pan: float
@@ -130,6 +134,8 @@ def arbitrate(
                 recent + ((t, interest.theta, interest.phi),), _fixation(t, travel, pan, tilt, config),
                 shifts + ((t, pan, tilt),),
             )
+    if not config.entropy_policy_on:  # audition alone: nothing to point, the head stays
+        return GazeDecision(math.nan, math.nan, "none"), memory
     if entropy_target is None:
         raise ValueError("gaze mode needs an entropy target")
     if hold is not None:

@@ -14,7 +14,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 from bvm._config_io import checked_kwargs
 
-__all__ = ["LoopConfig", "MODALITIES", "FUSE_MODES", "GAZE_MODES", "OCCLUSION_PRIORS", "EXPLAIN_AWAY"]
+__all__ = ["LoopConfig", "MODALITIES", "FUSE_MODES", "GAZE_MODES", "ENTROPY_GAZE", "OCCLUSION_PRIORS", "EXPLAIN_AWAY"]
 
 #: Modalities that contribute likelihoods (the inertial stream is ``egomotion``).
 MODALITIES = ("vision", "audition")
@@ -23,6 +23,12 @@ FUSE_MODES = ("all", "latest")
 #: ``"explore"``: entropy policy plus auditory attention; ``"entropy"``: entropy only;
 #: ``"fixed"``: the head is never commanded.
 GAZE_MODES = ("explore", "entropy", "fixed")
+#: When the entropy policy may move the head: ``"with_vision"``, only when vision is among the
+#: modalities (the policy points the camera's field of view at uncertain regions; audition hears
+#: every direction from any pose, so with audition alone a shift informs nothing new and costs
+#: the blocks heard during it, which saccadic suppression drops); ``"always"``: whatever the
+#: modalities (the paper's). Auditory attention may move the head in both.
+ENTROPY_GAZE = ("with_vision", "always")
 #: ``"map"``: the vision model integrates the occluding / occluded cells of each ray over the
 #: map's current occupancy; ``"fixed"``: over the model's constant prior (Yguel et al.).
 OCCLUSION_PRIORS = ("map", "fixed")
@@ -59,6 +65,9 @@ class LoopConfig:
     min_fixation_s : float
         Dwell after each gaze shift, seconds (>= 0; 0 = none): the entropy policy holds the
         last command for its travel time plus this (see :mod:`bvm.loop.attention`).
+    entropy_gaze : {"with_vision", "always"}
+        When the entropy policy may move the head (:data:`ENTROPY_GAZE`); without it, under
+        ``"explore"`` the head turns to sounds and holds between them, under ``"entropy"`` it holds.
     occlusion_prior : {"map", "fixed"}
         Prior occupancy of the other cells along a stereo ray (:data:`OCCLUSION_PRIORS`).
     explain_away : {"vision", "off"}
@@ -76,6 +85,7 @@ class LoopConfig:
     inhibition_deg: float = 10.0
     inhibition_s: float = 5.0
     min_fixation_s: float = 0.0
+    entropy_gaze: str = "with_vision"
     occlusion_prior: str = "map"
     explain_away: str = "vision"
 
@@ -93,7 +103,7 @@ class LoopConfig:
         if not isinstance(self.egomotion, bool):
             raise TypeError(f"egomotion must be True or False, got {self.egomotion!r}")
         for name, allowed in (("fuse", FUSE_MODES), ("gaze", GAZE_MODES), ("occlusion_prior", OCCLUSION_PRIORS),
-                              ("explain_away", EXPLAIN_AWAY)):
+                              ("explain_away", EXPLAIN_AWAY), ("entropy_gaze", ENTROPY_GAZE)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         for name in ("max_age_s", "inhibition_s"):
@@ -110,6 +120,17 @@ class LoopConfig:
     @property
     def period_s(self) -> float:
         return 1.0 / self.rate_hz
+
+    @property
+    def entropy_policy_on(self) -> bool:
+        """Whether the entropy policy chooses gazes (``gaze`` and :attr:`entropy_gaze` with the modalities).
+
+        >>> LoopConfig(modalities=("audition",)).entropy_policy_on, LoopConfig().entropy_policy_on
+        (False, True)
+        """
+        if self.gaze not in ("explore", "entropy"):
+            return False
+        return self.entropy_gaze == "always" or "vision" in self.modalities
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

@@ -318,10 +318,10 @@ class PerceptionLoop:
         c6 = time.perf_counter()
         tm["span"] = c6 - c5
 
-        # Eq. 13 and the gaze policy (skipped when the gaze is fixed).
+        # Eq. 13 and the gaze policy (skipped when the entropy policy is off: gaze fixed or audition alone).
         target = None
         c7 = c6
-        if cfg.gaze != "fixed":
+        if cfg.entropy_policy_on:
             grad = bof.entropy_gradient(self._H, self.spec, out=self._grad)
             c7 = time.perf_counter()
             target = choose_gaze(
