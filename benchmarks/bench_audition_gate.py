@@ -6,7 +6,9 @@ localises the calibration talker's sentences (never played in a scenario) from t
 azimuths it was not calibrated at, in half-overlapping 0.2 s blocks with white sensor noise at
 10, 20 and 30 dB (:func:`bvm.audition.reliability.measure_block_errors`). Printed: the gross-error
 rate (error > 25 deg) per octave of cue counts, the gate :func:`~bvm.audition.reliability.min_reliable_cues`
-derives from it, the gate the simulator runs with (``bvm.experiment.models.SIM_MIN_CUES``), and
+derives from it, the gate the simulator runs with (``bvm.experiment.models.SIM_MIN_CUES``), the
+ITD-misfit gate of the blocks it keeps (:func:`~bvm.audition.reliability.max_itd_misfit`, against
+``SIM_MAX_ITD_MISFIT_SD``, which a run may select), and
 the measurement's rate in blocks per second against the front end's frames alone on one of its sentences.
 """
 
@@ -19,11 +21,12 @@ from dataclasses import replace
 import numpy as np
 
 from bvm.audition import BinauralFrontEnd, load_sound, render_binaural
-from bvm.audition.reliability import GROSS_ERROR_TOLERANCE_DEG, gross_error_rates, measure_block_errors, min_reliable_cues
+from bvm.audition.reliability import (GROSS_ERROR_TOLERANCE_DEG, MISFIT_REFUSAL_RATE, gross_error_rates,
+                                     max_itd_misfit, measure_block_errors, min_reliable_cues)
 from bvm.datasets import data_path
 from bvm.experiment import resolve_scenario
-from bvm.experiment.models import (CALIBRATION_SOUNDS, SIM_AUDIO_BLOCK_S, SIM_MIN_CUES, SITE_STEP_DEG, binaural_model,
-                                   front_end_config)
+from bvm.experiment.models import (CALIBRATION_SOUNDS, SIM_AUDIO_BLOCK_S, SIM_MAX_ITD_MISFIT_SD, SIM_MIN_CUES,
+                                   SITE_STEP_DEG, binaural_model, front_end_config)
 from bvm.hrtf import HRIRSet
 from bvm.sim.ears import load_hrirs
 
@@ -67,6 +70,14 @@ def main() -> None:
     print(f"derived min_cues = {gate}; the simulator runs with SIM_MIN_CUES = {SIM_MIN_CUES}: it keeps "
           f"{kept.mean():.1%} of the blocks, {np.mean(errs.error_deg[kept] > GROSS_ERROR_TOLERANCE_DEG):.3f} of them "
           f"gross errors (all blocks: {np.mean(errs.error_deg > GROSS_ERROR_TOLERANCE_DEG):.3f})")
+    mis = errs.itd_misfit_sd[kept]
+    q = np.quantile(mis, [0.5, 0.9, 0.99, 0.999])
+    print(f"ITD misfit at the MAP of the kept single-source blocks (SD): median {q[0]:.2f}, p90 {q[1]:.2f}, "
+          f"p99 {q[2]:.2f}, p99.9 {q[3]:.2f}; derived max_itd_misfit_sd = {max_itd_misfit(mis):.1f} (refusing "
+          f"{MISFIT_REFUSAL_RATE:.1%} of them); the project's SIM_MAX_ITD_MISFIT_SD = {SIM_MAX_ITD_MISFIT_SD} (an option of a run) "
+          f"refuses {np.mean(mis > SIM_MAX_ITD_MISFIT_SD):.2%}; of their gross errors it refuses "
+          f"{np.mean(mis[errs.error_deg[kept] > GROSS_ERROR_TOLERANCE_DEG] > SIM_MAX_ITD_MISFIT_SD):.1%} (front-back "
+          "mirrors share the source's ITD: this gate is for blocks no single source explains)")
     # baseline in the same run: the front end's frames alone on one rendered sentence, per block of the measurement
     sig, fs = sounds[0]
     x = render_binaural(sig, fs, theta=float(hrirs.azimuth[held_out[0]]), phi=0.0, distance_m=TEST_DISTANCE_M,

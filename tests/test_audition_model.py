@@ -95,6 +95,31 @@ def _log_normals_slow(model, cues):
     return out
 
 
+def test_itd_misfit_gate_refuses_cues_no_single_direction_explains(model, qu, test_speech):
+    # Before: in two_speakers (audio only, seed 2) 18 of 90 blocks, heard while both talkers spoke,
+    # had ILDs that favoured a direction behind the head whose ITD the measured one contradicted by
+    # 2-11 standard deviations; each raised that direction for good.
+    gate = 3.3
+    cues = _cues(model, qu, test_speech, 40.0)
+    slow = _log_normals_slow(model, cues)  # the MAP entry, straight from Fig. 6 in float64
+    i, j, _ = np.unravel_index(int(np.argmax(slow)), slow.shape)
+    expected = abs(cues.itd_s - model.itd_mean_s[i, j]) / model.itd_sd_s[i, j]
+    assert model.itd_misfit_sd(cues) == pytest.approx(expected, rel=1e-9)
+    assert model.itd_misfit_sd(cues) < gate  # one source explains its own cues
+    # two sources at once: the ILDs of a talker at 40 deg, the ITD of one at -70 deg
+    mixed = dataclasses.replace(cues, itd_s=_cues(model, qu, test_speech, -70.0).itd_s)
+    assert model.itd_misfit_sd(mixed) > gate
+    gated = dataclasses.replace(model, config=dataclasses.replace(model.config, max_itd_misfit_sd=gate))
+    assert np.array_equal(gated.likelihood(mixed, SPEC), np.ones((2, *SPEC.shape), np.float32))
+    assert not gated.source_posterior(mixed, SPEC).detected
+    assert model.source_posterior(mixed, SPEC).detected  # without the gate it is heard
+    np.testing.assert_array_equal(gated.likelihood(cues, SPEC), model.likelihood(cues, SPEC))
+    assert gated.source_posterior(cues, SPEC).theta == model.source_posterior(cues, SPEC).theta
+    for bad in (0.0, -1.0, math.nan, math.inf, True):
+        with pytest.raises(ValueError, match="max_itd_misfit_sd"):
+            AuditionConfig(max_itd_misfit_sd=bad)
+
+
 @pytest.mark.parametrize("density", ["mixture", "broad"])
 def test_likelihood_against_slow_reference(model, qu, test_speech, density):
     """Per cell, straight from Fig. 6 in float64 with scipy.stats, on a coarse grid and a turned head.

@@ -9,12 +9,12 @@ import numpy as np
 import pytest
 
 from bvm.audition import AuditionConfig, BinauralFrontEnd, load_sound
-from bvm.audition.reliability import (GROSS_ERROR_TOLERANCE_DEG, gross_error_rates, measure_block_errors,
-                                      min_reliable_cues)
+from bvm.audition.reliability import (GROSS_ERROR_TOLERANCE_DEG, gross_error_rates, max_itd_misfit,
+                                      measure_block_errors, min_reliable_cues)
 from bvm.datasets import data_path
 from bvm.experiment import resolve_scenario
-from bvm.experiment.models import (CALIBRATION_SOUNDS, SIM_AUDIO_BLOCK_S, SIM_MIN_CUES, binaural_model,
-                                   front_end_config, run_audition_config)
+from bvm.experiment.models import (CALIBRATION_SOUNDS, SIM_AUDIO_BLOCK_S, SIM_MAX_ITD_MISFIT_SD, SIM_MIN_CUES,
+                                   binaural_model, front_end_config, run_audition_config)
 from bvm.sim.ears import load_hrirs
 
 
@@ -101,6 +101,22 @@ def test_measured_errors_fall_with_the_cue_count(sim_parts) -> None:
     many = errs.n_cues >= 200
     assert many.sum() >= 10 and np.median(errs.error_deg[many]) < 3.0
     assert np.mean(errs.error_deg[many] > 25.0) <= np.mean(errs.error_deg[~many] > 25.0)
+    # one source explains its own cues: its ITD sits near its MAP entry's
+    assert errs.itd_misfit_sd.shape == errs.n_cues.shape and np.median(errs.itd_misfit_sd[many]) < 1.5
+    assert np.mean(errs.itd_misfit_sd[many] > SIM_MAX_ITD_MISFIT_SD) <= 0.02
+
+
+def test_misfit_gate_is_a_quantile_of_single_source_blocks() -> None:
+    rng = np.random.default_rng(3)
+    m = np.abs(rng.standard_normal(20000))  # |z| of a Gaussian: the 99.9th percentile is 3.29
+    assert max_itd_misfit(m) == pytest.approx(3.3, abs=0.11)
+    assert max_itd_misfit(m) >= np.quantile(m, 0.999)  # rounded up, never down
+    assert max_itd_misfit(np.full(5, 2.0), refusal_rate=0.5) == 2.0
+    for bad in ([], [np.nan], [-1.0]):
+        with pytest.raises(ValueError, match="itd_misfit_sd"):
+            max_itd_misfit(bad)
+    with pytest.raises(ValueError, match="refusal_rate"):
+        max_itd_misfit([1.0], refusal_rate=0.0)
 
 
 def test_measure_rejects_bad_options(sim_parts) -> None:
@@ -119,9 +135,12 @@ def test_measure_rejects_bad_options(sim_parts) -> None:
 
 
 def test_simulator_runs_gate_blocks_by_cue_count(sim_parts) -> None:
-    """bvm's runs use SIM_MIN_CUES; the printed equations keep the calibration's own gate."""
+    """bvm's runs use SIM_MIN_CUES; the printed equations keep the calibration's own gate. The
+    misfit gate is a run's choice (``audition.max_itd_misfit_sd``), off in both."""
     ears, model, _ = sim_parts
     assert model.config.min_cues == SIM_MIN_CUES
+    assert model.config.max_itd_misfit_sd is None is run_audition_config(None, ears).max_itd_misfit_sd
+    assert binaural_model(ears, progress=False, equations="printed").config.max_itd_misfit_sd is None
     assert run_audition_config(None, ears).min_cues == SIM_MIN_CUES
     printed = binaural_model(ears, progress=False, equations="printed")
     assert printed.config.min_cues == AuditionConfig().min_cues < SIM_MIN_CUES

@@ -83,6 +83,11 @@ class AuditionConfig:
         (talkers, objects near the head's height) lie near that plane; with the head tilted up,
         the head-frame margin alone lets each block raise whole columns up to the ceiling. 90 =
         no limit (degrees, in [0, 90]).
+        ``max_itd_misfit_sd``: a detected block whose ITD lies more than this many standard
+        deviations from the ITD of the table entry its cues favour (its MAP, where the ILDs may
+        outvote the ITD) is explained by no single direction, typically two sources at once,
+        and informs nothing: both questions answer "no detection"
+        (:meth:`bvm.audition.BinauralSensorModel.itd_misfit_sd`). None (default): no such test.
     """
 
     fs_hz: float = 16000.0
@@ -113,6 +118,7 @@ class AuditionConfig:
     no_source_density: str = "mixture"
     elevation_margin_deg: float = 30.0
     neck_elevation_limit_deg: float = 30.0
+    max_itd_misfit_sd: float | None = None
 
     def __post_init__(self) -> None:
         positive = ("fs_hz", "f_min_hz", "f_max_hz", "ihc_lowpass_hz", "ihc_highpass_hz", "window_s",
@@ -155,6 +161,9 @@ class AuditionConfig:
         m = self.neck_elevation_limit_deg
         if isinstance(m, bool) or not isinstance(m, (int, float)) or not 0.0 <= m <= 90.0:
             raise ValueError(f"neck_elevation_limit_deg must be in [0, 90] degrees, got {m!r}")
+        m = self.max_itd_misfit_sd
+        if m is not None and (isinstance(m, bool) or not isinstance(m, (int, float)) or not (math.isfinite(m) and m > 0)):
+            raise ValueError(f"max_itd_misfit_sd must be a positive finite number of standard deviations or None, got {m!r}")
 
     def to_dict(self) -> dict[str, object]:
         return asdict(self)

@@ -212,6 +212,28 @@ class BinauralSensorModel:
             out = out + self.fb_weight * front_back_term(lr_ild, front_back_mirror(self.azimuth))
         return out
 
+    def itd_misfit_sd(self, cues: BinauralCues) -> float:
+        """``|tau - mu_ITD(x*)| / sd_ITD(x*)`` at the table entry ``x*`` of largest log-ratio: how many of
+        that entry's standard deviations the block's ITD lies from it (detected cues only).
+
+        A single source's block sits within about 3.3 (the 99.9th percentile on the simulator's
+        calibration sounds, ``benchmarks/bench_audition_gate.py``); two sources at once can give
+        ILDs that favour a direction whose ITD the measured one contradicts.
+        """
+        return self._itd_misfit(cues, self.log_ratio_table(cues))
+
+    def _itd_misfit(self, cues: BinauralCues, lr: NDArray[np.float64]) -> float:
+        # |tau - mu_ITD(x*)| / sd_ITD(x*), x* = argmax_x lr(x): the table entry the whole cue set favours
+        i, j, _ = np.unravel_index(int(np.argmax(lr)), lr.shape)
+        c = self.config
+        tau = float(np.clip(cues.itd_s, -c.max_itd_s, c.max_itd_s))
+        return abs(tau - float(self.itd_mean_s[i, j])) / float(self.itd_sd_s[i, j])
+
+    def _unexplained(self, cues: BinauralCues, lr: NDArray[np.float64]) -> bool:
+        """Whether no single direction explains the cues (``config.max_itd_misfit_sd``)."""
+        m = self.config.max_itd_misfit_sd
+        return m is not None and self._itd_misfit(cues, lr) > m
+
     def capped_log_ratio_table(self, cues: BinauralCues) -> NDArray[np.float64]:
         """:meth:`log_ratio_table` clipped to ``+-config.max_log_ratio``: the evidence every question uses."""
         cap = self.config.max_log_ratio
@@ -282,8 +304,9 @@ class BinauralSensorModel:
                    ) -> NDArray[np.float32]:
         """Question 1: ``float32 (2, *spec.shape)``, ``[0] = P(Z|O=0)``, ``[1] = P(Z|O=1)`` up to a factor.
 
-        ``R_EH``: head pose (head-to-map rotation, default identity). No detection gives the
-        uninformative pair (1, 1) everywhere.
+        ``R_EH``: head pose (head-to-map rotation, default identity). No detection, or cues no
+        single direction explains (``config.max_itd_misfit_sd``), give the uninformative pair (1, 1)
+        everywhere.
         """
         self._check_cues(cues)
         R = self._check_pose(R_EH)
@@ -292,6 +315,8 @@ class BinauralSensorModel:
             return out
         c = self.config
         lr = self.log_ratio_table(cues)  # log N_C - log B per table entry
+        if self._unexplained(cues, lr):
+            return out
         if c.no_source_density == "mixture":
             # log N_C / M = log N_C / B - log sum_x P(x) N_x / B, P(x) = 1 / n:
             # = log P(X = C | Z) - log P(X = C)
@@ -315,17 +340,19 @@ class BinauralSensorModel:
         """Question 2: P(S_C = 1 | Z C) per map cell and the MAP cell (map frame).
 
         ``P(S=1|Z,C) = N_C P(S=1) / (N_C P(S=1) + B P(S=0))`` with ``P(S=1) = 0.5 occupancy_prior``, with
-        ``log N_C / B`` capped at ``+-config.max_log_ratio`` as in question 1.
+        ``log N_C / B`` capped at ``+-config.max_log_ratio`` as in question 1. Cues no single
+        direction explains (``config.max_itd_misfit_sd``) count as no detection, as in question 1.
         """
         self._check_cues(cues)
         R = self._check_pose(R_EH)
         if not 0.0 < occupancy_prior < 1.0:
             raise ValueError(f"occupancy_prior must be in (0, 1), got {occupancy_prior}")
         p_s = P_SOURCE_GIVEN_OCCUPIED * occupancy_prior
-        if not cues.detected:
+        table = self.log_ratio_table(cues) if cues.detected else None
+        if table is None or self._unexplained(cues, table):
             return SourceEstimate(np.full(spec.shape, p_s, np.float32), math.nan, math.nan, math.nan, False)
         flat, _ = self._index_map(spec, R)
-        raw = np.take(self.log_ratio_table(cues).ravel(), flat)
+        raw = np.take(table.ravel(), flat)
         cap = self.config.max_log_ratio
         lr = np.clip(raw, -cap, cap)
         prob = expit(lr + math.log(p_s / (1.0 - p_s))).astype(np.float32)

@@ -16,6 +16,12 @@ block is as reliable as the map is asked to be: 90 % of audition's raised cells 
 source (issue 11's target). :func:`measure_block_errors` gives the samples, :func:`min_reliable_cues`
 applies the rule.
 
+A second gate, for blocks no single direction explains: the ITD misfit at the MAP
+(:meth:`bvm.audition.BinauralSensorModel.itd_misfit_sd`). Single-source calibration blocks give
+its distribution; :func:`max_itd_misfit` keeps all but ``refusal_rate`` of them:
+
+    max_itd_misfit_sd = the (1 - refusal_rate) quantile of the single-source blocks' misfits
+
 >>> import numpy as np
 >>> n = np.repeat([10, 20, 40, 80, 160], 100)
 >>> err = np.where(np.arange(500) % 100 < np.repeat([50, 30, 8, 5, 1], 100), 90.0, 2.0)
@@ -37,13 +43,15 @@ from bvm.audition.model import BinauralSensorModel
 from bvm.audition.synthesis import add_sensor_noise, render_binaural
 from bvm.hrtf import HRIRSet, SphereHead
 
-__all__ = ["BlockErrors", "measure_block_errors", "gross_error_rates", "min_reliable_cues",
-           "GROSS_ERROR_TOLERANCE_DEG", "MAX_GROSS_ERROR_RATE"]
+__all__ = ["BlockErrors", "measure_block_errors", "gross_error_rates", "min_reliable_cues", "max_itd_misfit",
+           "GROSS_ERROR_TOLERANCE_DEG", "MAX_GROSS_ERROR_RATE", "MISFIT_REFUSAL_RATE"]
 
 #: An azimuth error beyond this is a gross error (the map's near-source tolerance), degrees.
 GROSS_ERROR_TOLERANCE_DEG = 25.0
 #: Largest share of gross errors among the blocks of one octave of cue counts that are kept.
 MAX_GROSS_ERROR_RATE = 0.1
+#: Share of single-source blocks the ITD-misfit gate may refuse.
+MISFIT_REFUSAL_RATE = 0.001
 #: Peak level each rendering is scaled to, full scale.
 PEAK_FULL_SCALE = 0.1
 
@@ -51,12 +59,14 @@ PEAK_FULL_SCALE = 0.1
 @dataclass(frozen=True)
 class BlockErrors:
     """Per detected block: ``n_cues`` ``(n,)`` its selected cues, ``error_deg`` ``(n,)`` the
-    absolute azimuth error of the model's MAP (front-back mirrors count as errors);
+    absolute azimuth error of the model's MAP (front-back mirrors count as errors),
+    ``itd_misfit_sd`` ``(n,)`` its ITD misfit at the MAP (standard deviations);
     ``n_blocks``: the blocks measured, detected or not."""
 
     n_cues: NDArray[np.int64]
     error_deg: NDArray[np.float64]
     n_blocks: int
+    itd_misfit_sd: NDArray[np.float64]
 
 
 def measure_block_errors(model: BinauralSensorModel, front_end: BinauralFrontEnd, hrirs: HRIRSet | SphereHead,
@@ -82,7 +92,7 @@ def measure_block_errors(model: BinauralSensorModel, front_end: BinauralFrontEnd
     n_block = int(round(block_s / hop))
     if n_block < 2:
         raise ValueError(f"block_s must span at least 2 cue frames of {hop} s, got {block_s}")
-    n_cues, errors, n_blocks = [], [], 0
+    n_cues, errors, misfits, n_blocks = [], [], [], 0
     for theta in az:
         for signal, fs_hz in sounds:
             clean = render_binaural(signal, fs_hz, theta=float(theta), phi=0.0, distance_m=distance_m, hrirs=hrirs)
@@ -96,7 +106,9 @@ def measure_block_errors(model: BinauralSensorModel, front_end: BinauralFrontEnd
                         est = model.localise(cues)[0]
                         n_cues.append(cues.n_cues)
                         errors.append(abs((math.degrees(est - theta) + 180.0) % 360.0 - 180.0))
-    return BlockErrors(np.asarray(n_cues, dtype=np.int64), np.asarray(errors, dtype=np.float64), n_blocks)
+                        misfits.append(model.itd_misfit_sd(cues))
+    return BlockErrors(np.asarray(n_cues, dtype=np.int64), np.asarray(errors, dtype=np.float64), n_blocks,
+                       np.asarray(misfits, dtype=np.float64))
 
 
 def gross_error_rates(n_cues: ArrayLike, error_deg: ArrayLike, *, tolerance_deg: float = GROSS_ERROR_TOLERANCE_DEG
@@ -132,3 +144,18 @@ def min_reliable_cues(n_cues: ArrayLike, error_deg: ArrayLike, *, tolerance_deg:
     if bad[-1] == counts.size - 1:
         return int(counts[-1]) + 1
     return int(counts[bad[-1] + 1])
+
+
+def max_itd_misfit(itd_misfit_sd: ArrayLike, *, refusal_rate: float = MISFIT_REFUSAL_RATE) -> float:
+    """The ITD-misfit gate (module docstring): the ``1 - refusal_rate`` quantile of single-source
+    blocks' misfits (standard deviations), rounded up to 0.1.
+
+    >>> max_itd_misfit(np.linspace(0.0, 4.0, 1001), refusal_rate=0.01)
+    4.0
+    """
+    m = np.asarray(itd_misfit_sd, dtype=np.float64)
+    if m.ndim != 1 or m.size == 0 or not np.all(np.isfinite(m)) or np.any(m < 0.0):
+        raise ValueError(f"itd_misfit_sd must be a non-empty 1-D array of finite values >= 0, got shape {m.shape}")
+    if not 0.0 < refusal_rate < 1.0:
+        raise ValueError(f"refusal_rate must be in (0, 1), got {refusal_rate}")
+    return math.ceil(10.0 * float(np.quantile(m, 1.0 - refusal_rate)) - 1e-9) / 10.0

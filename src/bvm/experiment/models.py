@@ -32,7 +32,8 @@ from bvm.vision.calibration import sigma_min_from_reprojection
 
 __all__ = ["SIM_REPROJECTION_ERROR_PX", "CALIBRATION_SOUNDS", "vision_config", "front_end_config", "matcher_config", "binaural_model", "calibration_path",
            "shipped_calibration_path", "calibrate_sim_model", "sim_calibration_plan", "SIM_AUDIO_BLOCK_S",
-           "RUN_TIME_AUDITION_FIELDS", "run_audition_config", "run_binaural_model", "SIM_MIN_CUES"]
+           "RUN_TIME_AUDITION_FIELDS", "run_audition_config", "run_binaural_model", "SIM_MIN_CUES",
+           "SIM_MAX_ITD_MISFIT_SD"]
 
 #: Largest stereo error of the simulated pair in pixels (sub-pixel SGBM on rendered images).
 SIM_REPROJECTION_ERROR_PX = 0.5
@@ -46,6 +47,12 @@ SIM_DETECTION_LEVEL_DBFS = -50.0
 #: calibration talker at azimuths between the calibration sites (``benchmarks/bench_audition_gate.py``,
 #: :func:`bvm.audition.reliability.min_reliable_cues`). Fewer cues are often front-back mirrored.
 SIM_MIN_CUES = 69
+#: The ITD-misfit gate derived for the simulator's model, standard deviations: the 99.9th percentile
+#: of single-source blocks of the calibration talker at azimuths between the calibration sites
+#: (``benchmarks/bench_audition_gate.py``), so that one source's block is refused once in a
+#: thousand; a block beyond it is explained by no single direction (two talkers at once). Not on by
+#: default (measured in the README): a run selects it with ``audition.max_itd_misfit_sd``.
+SIM_MAX_ITD_MISFIT_SD = 3.3
 #: Azimuth step of the calibration sites on the measured set, degrees.
 SITE_STEP_DEG = 2
 #: Speech used to calibrate the binaural model (held out from every scenario).
@@ -55,7 +62,8 @@ CALIBRATION_SOUNDS = ("cmu_arctic_us_axb_a0004.wav", "cmu_arctic_us_axb_a0005.wa
 #: today) and how the model uses the table. Any other field recalibrates (:func:`run_binaural_model`).
 RUN_TIME_AUDITION_FIELDS = ("detection_level_dbfs", "min_cues", "noise_floor_margin_db", "noise_floor_rise_db_per_s",
                             "min_active_frames", "max_clipped_fraction", "max_log_ratio", "floor_at_broad",
-                            "no_source_density", "elevation_margin_deg", "neck_elevation_limit_deg")
+                            "no_source_density", "elevation_margin_deg", "neck_elevation_limit_deg",
+                            "max_itd_misfit_sd")
 #: Extra disparity search range beyond the nearest map distance (a share of it).
 _DISPARITY_MARGIN = 0.1
 #: OpenCV SGBM searches disparities in multiples of 16 pixels.
