@@ -46,6 +46,7 @@ import pickle
 import time
 
 import numpy as np
+from scipy.special import expit
 from scipy import signal
 from scipy.signal import fftconvolve
 
@@ -584,6 +585,25 @@ def speed() -> list[tuple]:
                  f"{t_naive / t_lik:.1f}x"))
     rows.append(("likelihood, 324,000 cells (new head pose)", f"{1e3 * t_new_pose:.2f} ms", f"{1e3 * t_naive:.1f} ms",
                  f"{t_naive / t_new_pose:.1f}x"))
+
+    # question 2 (what the loop asks of every heard block): per table entry and gathered, against
+    # the same posterior and MAP computed on every cell (the implementation before this one)
+    def per_cell_posterior() -> tuple[np.ndarray, tuple[int, ...]]:
+        cap, p_s = model.config.max_log_ratio, 0.25
+        raw = np.take(model.log_ratio_table(cues).ravel(), flat).reshape(spec.shape)
+        lr = np.clip(raw, -cap, cap)
+        prob = expit(lr + math.log(p_s / (1.0 - p_s))).astype(np.float32)
+        key = np.where(lr == lr.max(), raw, -np.inf) - 1e-6 * np.abs(spec.phi_centers)[None, None, :]
+        return prob, np.unravel_index(int(np.argmax(key)), spec.shape)
+
+    post = model.source_posterior(cues, spec, R_EH=R)
+    prob, (i, j, k) = per_cell_posterior()
+    assert np.array_equal(post.prob, prob) and (post.rho, post.theta, post.phi) == (
+        spec.rho_centers[i], spec.theta_centers[j], spec.phi_centers[k]), "posteriors disagree"
+    t_post = _median_time(lambda: model.source_posterior(cues, spec, R_EH=R), 20)
+    t_post_cells = _median_time(per_cell_posterior, 5)
+    rows.append(("source posterior + MAP, 324,000 cells (cached pose)", f"{1e3 * t_post:.2f} ms",
+                 f"per cell {1e3 * t_post_cells:.1f} ms", f"{t_post_cells / t_post:.1f}x"))
     return rows
 
 

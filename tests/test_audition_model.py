@@ -188,6 +188,57 @@ def test_mixture_raises_only_what_the_cues_favour_over_the_others(model, qu, tes
     assert np.all(near[raised["mixture"]])
 
 
+def _questions_slow(model, cues, spec, R):
+    """Questions 1 and 2 cell by cell in float64, straight from the module docstring: each cell's
+    head-frame direction, its nearest table entry, the ratio ``0.5 + 0.5 exp(clip(lr - log mean
+    exp lr))`` (ratio 1 beyond the margins), ``P(S=1|Z,C) = expit(clip(lr) + logit(1/4))`` and the
+    MAP: the capped maximum, then the largest raw value less 1e-6 |map elevation|, first cell."""
+    c = model.config
+    lr = model.log_ratio_table(cues)
+    cap = c.max_log_ratio
+    shifted = lr - (math.log(np.exp(lr - lr.max()).sum()) + lr.max() - math.log(lr.size))
+    n_az = model.azimuth.size
+    ratio, prob = np.ones(spec.shape), np.empty(spec.shape)
+    keys = []
+    for ir, rho in enumerate(spec.rho_centers):
+        kd = int(np.argmin(np.abs(np.log(model.distance_m) - math.log(rho))))
+        for jt, th in enumerate(spec.theta_centers):
+            for kp, ph in enumerate(spec.phi_centers):
+                d = R.T @ np.array([math.cos(ph) * math.sin(th), -math.sin(ph), math.cos(ph) * math.cos(th)])
+                th_h, ph_h = math.atan2(d[0], d[2]), math.asin(-d[1])
+                gap = np.abs((model.azimuth - th_h + math.pi) % (2 * math.pi) - math.pi)
+                ja, ie = int(np.argmin(gap)), int(np.argmin(np.abs(model.elevation - ph_h)))
+                x = lr[ie, ja, kd]
+                outside = (ph_h < model.elevation[0] - math.radians(c.elevation_margin_deg)
+                           or ph_h > model.elevation[-1] + math.radians(c.elevation_margin_deg)
+                           or abs(ph) > math.radians(c.neck_elevation_limit_deg))
+                if not outside:
+                    ratio[ir, jt, kp] = 0.5 + 0.5 * math.exp(min(max(shifted[ie, ja, kd], 0.0), cap))
+                capped = min(max(x, -cap), cap)
+                prob[ir, jt, kp] = 1.0 / (1.0 + math.exp(-(capped + math.log(0.25 / 0.75))))
+                keys.append((capped, x - 1e-6 * abs(ph), -len(keys), (ir, jt, kp)))
+    top = max(k[0] for k in keys)
+    best = max(k for k in keys if k[0] == top)[3]
+    n_top = sum(k[0] == top for k in keys)
+    return ratio, prob, best, n_top
+
+
+@pytest.mark.parametrize("pan_tilt_deg", [(0.0, 0.0), (25.0, -30.0), (-115.0, 52.0)])
+def test_both_questions_agree_with_a_cell_by_cell_float64_reference(model, qu, test_speech, pan_tilt_deg):
+    """Question 1's ratio, question 2's posterior and its MAP cell (ties at the cap included), on
+    heads turned and tilted so that some columns lie beyond the elevation margins."""
+    R = head_rotation(*np.radians(pan_tilt_deg))
+    cues = _cues(model, qu, test_speech, 35.0, snr_db=30.0)
+    ratio, prob, (i, j, k), n_top = _questions_slow(model, cues, SPEC, R)
+    assert n_top > SPEC.n_rho  # several entries at the cap: the tie-break decides
+    L = model.likelihood(cues, SPEC, R_EH=R)
+    np.testing.assert_array_equal(L[0], 1.0)
+    np.testing.assert_allclose(L[1], ratio, rtol=1e-6)
+    post = model.source_posterior(cues, SPEC, R_EH=R)
+    np.testing.assert_allclose(post.prob, prob, rtol=1e-6, atol=1e-7)
+    assert (post.rho, post.theta, post.phi) == (SPEC.rho_centers[i], SPEC.theta_centers[j], SPEC.phi_centers[k])
+
+
 def test_head_pose_moves_the_heard_direction(model, qu, test_speech):
     cues = _cues(model, qu, test_speech, 30.0)
     R = head_rotation(math.radians(20.0), 0.0)  # head panned right: a head-frame 30 deg is map 50 deg

@@ -43,9 +43,10 @@ import math
 import zipfile
 from collections import OrderedDict
 from dataclasses import dataclass, field
+from functools import lru_cache
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -85,6 +86,61 @@ def front_back_term(lr_ild: NDArray[np.float64], mirror: NDArray[np.intp], axis:
     """``log 2 - log(1 + exp(L(mirror) - L))`` along the azimuth ``axis`` of the ILD log-ratios ``L``:
     log of twice the ILDs' posterior of this entry against its front-back mirror (<= log 2)."""
     return math.log(2.0) - np.logaddexp(0.0, np.take(lr_ild, mirror, axis=axis) - lr_ild)
+
+
+class _IndexMap(NamedTuple):
+    """Where a head pose puts the map's cells in the calibration table.
+
+    ``flat`` ``(n_rho, n_theta, n_phi)``: each cell's flat table entry, ``direction * n_dist +
+    distance``; ``heard``: the same with the columns that audition does not inform
+    (head-frame elevation more than ``elevation_margin_deg`` outside the calibrated ones, or
+    map-frame elevation beyond ``neck_elevation_limit_deg``) at the extra entry ``n_entries``;
+    ``direction`` ``(n_theta, n_phi)``: each column's (elevation, azimuth) entry; ``distance``
+    ``(n_rho,)``: each shell's distance entry.
+    """
+
+    flat: NDArray[np.intp]
+    heard: NDArray[np.intp]
+    direction: NDArray[np.intp]
+    distance: NDArray[np.intp]
+
+
+@lru_cache(maxsize=4)
+def _column_directions(spec: GridSpec) -> NDArray[np.float64]:
+    """Unit map-frame direction of every column ``(n_theta, n_phi, 3)`` (read-only, per grid)."""
+    th_e, ph_e = np.meshgrid(spec.theta_centers, spec.phi_centers, indexing="ij")
+    d_e = angles_to_direction(th_e, ph_e)
+    d_e.flags.writeable = False
+    return d_e
+
+
+def _map_cell(raw: NDArray[np.float64], capped: NDArray[np.float64], index: _IndexMap, spec: GridSpec, *,
+              n_dist: int) -> tuple[int, int, int]:
+    """Question 2's MAP cell ``(i_rho, j_theta, k_phi)`` from the flat table log-ratios, raw and capped.
+
+    Among the cells at the capped maximum, the largest uncapped evidence; directions the cues
+    cannot tell apart (the elevations along one head-frame meridian, for a horizontal-only
+    calibration) resolve toward the map's horizontal plane: the neck is level, and a talker's
+    mouth is near it wherever the head happens to be tilted. Exact ties: the first cell in C
+    order (what ``argmax`` over the cells gives). Only the columns that reach a top entry are
+    scored, a few meridians rather than the whole grid.
+    """
+    n_theta, n_phi = index.direction.shape
+    reached_dirs = np.zeros(raw.size // n_dist, dtype=bool)
+    reached_dirs[index.direction.ravel()] = True
+    dists = np.unique(index.distance)
+    per_dir = capped.reshape(-1, n_dist)[:, dists]  # (n_directions, reached distances)
+    top_value = per_dir[reached_dirs].max()
+    top = capped == top_value  # per flat entry
+    top_dirs = top.reshape(-1, n_dist)[:, dists].any(axis=1)
+    cand = np.flatnonzero(top_dirs[index.direction.ravel()])  # candidate columns j * n_phi + k
+    entries = index.direction.ravel()[cand][None, :] * n_dist + index.distance[:, None]  # (n_rho, n_cand)
+    abs_el = np.abs(spec.phi_centers)[cand % n_phi]
+    key = np.where(top[entries], raw[entries], -np.inf) - _TIE_BREAK * abs_el[None, :]
+    rows, cols = np.nonzero(key == key.max())
+    first = int(np.argmin(rows * (n_theta * n_phi) + cand[cols]))
+    j, k = divmod(int(cand[cols[first]]), n_phi)
+    return int(rows[first]), j, k
 
 
 @dataclass(frozen=True)
@@ -136,7 +192,8 @@ class BinauralSensorModel:
     itd_weight: float = 1.0
     ild_weight: float = 1.0
     fb_weight: float = 0.0
-    _cache: OrderedDict = field(default_factory=OrderedDict, repr=False, compare=False)
+    # per instance (not copied by dataclasses.replace): its index maps depend on the config
+    _cache: OrderedDict = field(default_factory=OrderedDict, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         n_az, n_el, n_d = self.azimuth.size, self.elevation.size, self.distance_m.size
@@ -262,18 +319,14 @@ class BinauralSensorModel:
         return theta, float(self.elevation[i]), float(self.distance_m[k])
 
     # ------------------------------------------------------------- map side
-    def _index_map(self, spec: GridSpec, R_EH: NDArray[np.float64]
-                   ) -> tuple[NDArray[np.intp], NDArray[np.float64]]:
-        """Table entry of every map cell ``(n_rho, n_theta, n_phi)`` and each column's head-frame
-        elevation (radians, ``(n_theta, n_phi)``)."""
+    def _index_map(self, spec: GridSpec, R_EH: NDArray[np.float64]) -> "_IndexMap":
+        """Table entry of every map cell for a head pose (cached per ``(GridSpec, R_EH)``)."""
         key = (spec, R_EH.tobytes())
         hit = self._cache.get(key)
         if hit is not None:
             self._cache.move_to_end(key)
             return hit
-        th_e, ph_e = np.meshgrid(spec.theta_centers, spec.phi_centers, indexing="ij")
-        d_e = angles_to_direction(th_e, ph_e)  # (n_theta, n_phi, 3)
-        th, ph = direction_to_angles(d_e @ R_EH)  # rows are d_H^T = d_E^T R_EH
+        th, ph = direction_to_angles(_column_directions(spec) @ R_EH)  # rows are d_H^T = d_E^T R_EH
         n_az = self.azimuth.size
         j = np.mod(np.rint((th + math.pi) / (2.0 * math.pi / n_az)).astype(np.intp), n_az)
         el = self.elevation
@@ -284,11 +337,17 @@ class BinauralSensorModel:
             i = np.zeros_like(j)
         lr = np.log(self.distance_m)
         mids_r = 0.5 * (lr[1:] + lr[:-1])
-        k = np.searchsorted(mids_r, np.log(spec.rho_centers))
+        k = np.searchsorted(mids_r, np.log(spec.rho_centers)).astype(np.intp)
         n_d = self.distance_m.size
-        col = (i * n_az + j) * n_d  # (n_theta, n_phi)
-        flat = (col[None, :, :] + k[:, None, None]).astype(np.intp)
-        self._cache[key] = (flat, ph)
+        direction = (i * n_az + j).astype(np.intp, copy=False)  # (n_theta, n_phi)
+        flat = direction[None, :, :] * n_d + k[:, None, None]
+        c = self.config
+        margin = math.radians(c.elevation_margin_deg)
+        outside = (ph < el[0] - margin) | (ph > el[-1] + margin)  # (n_theta, n_phi)
+        if c.neck_elevation_limit_deg < 90.0:  # and far from the map's horizontal plane
+            outside = outside | (np.abs(spec.phi_centers)[None, :] > math.radians(c.neck_elevation_limit_deg))
+        heard = np.where(outside[None, :, :], n_d * self.azimuth.size * el.size, flat)
+        self._cache[key] = _IndexMap(flat, heard, direction, k)
         if len(self._cache) > _CACHE_SIZE:
             self._cache.popitem(last=False)
         return self._cache[key]
@@ -325,14 +384,8 @@ class BinauralSensorModel:
         # P(Z|O=1) / P(Z|O=0) = P(S=0|O=1) + P(S=1|O=1) N_C / D   (Fig. 6 table, question 1)
         ratio = ((1.0 - P_SOURCE_GIVEN_OCCUPIED)
                  + P_SOURCE_GIVEN_OCCUPIED * np.exp(np.clip(lr, lo, c.max_log_ratio))).astype(np.float32)
-        flat, el = self._index_map(spec, R)
-        np.take(ratio.ravel(), flat, out=out[1])
-        margin = math.radians(c.elevation_margin_deg)
-        outside = (el < self.elevation[0] - margin) | (el > self.elevation[-1] + margin)  # (n_theta, n_phi)
-        if c.neck_elevation_limit_deg < 90.0:  # and far from the map's horizontal plane
-            outside = outside | (np.abs(spec.phi_centers)[None, :] > math.radians(c.neck_elevation_limit_deg))
-        if outside.any():
-            out[1][:, outside] = 1.0
+        # the columns nobody calibrated (or beyond the neck's limit) read the extra entry, ratio 1
+        np.take(np.append(ratio.ravel(), np.float32(1.0)), self._index_map(spec, R).heard, out=out[1])
         return out
 
     def source_posterior(self, cues: BinauralCues, spec: GridSpec, *, R_EH: ArrayLike | None = None,
@@ -351,18 +404,14 @@ class BinauralSensorModel:
         table = self.log_ratio_table(cues) if cues.detected else None
         if table is None or self._unexplained(cues, table):
             return SourceEstimate(np.full(spec.shape, p_s, np.float32), math.nan, math.nan, math.nan, False)
-        flat, _ = self._index_map(spec, R)
-        raw = np.take(table.ravel(), flat)
+        index = self._index_map(spec, R)
         cap = self.config.max_log_ratio
-        lr = np.clip(raw, -cap, cap)
-        prob = expit(lr + math.log(p_s / (1.0 - p_s))).astype(np.float32)
-        # the MAP: among the cells at the capped maximum, the largest uncapped evidence; directions
-        # the cues cannot tell apart (the elevations along one head-frame meridian, for a
-        # horizontal-only calibration) resolve toward the map's horizontal plane: the neck is
-        # level, and a talker's mouth is near it wherever the head happens to be tilted
-        abs_el_map = np.abs(spec.phi_centers)[None, None, :]
-        key = np.where(lr == lr.max(), raw, -np.inf) - _TIE_BREAK * abs_el_map
-        i, j, k = np.unravel_index(int(np.argmax(key)), lr.shape)
+        raw = table.ravel()
+        capped = np.clip(raw, -cap, cap)
+        # P(S=1|Z,C) per table entry, then gathered into the cells (expit is elementwise: the same
+        # numbers as per cell, without 324,000 exponentials)
+        prob = np.take(expit(capped + math.log(p_s / (1.0 - p_s))).astype(np.float32), index.flat)
+        i, j, k = _map_cell(raw, capped, index, spec, n_dist=self.distance_m.size)
         return SourceEstimate(prob, float(spec.theta_centers[j]), float(spec.phi_centers[k]),
                               float(spec.rho_centers[i]), True)
 
