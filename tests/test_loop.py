@@ -385,3 +385,31 @@ def test_fixation_holds_the_gaze_after_a_shift_but_sound_interrupts():
     assert mem.hold is None
     with pytest.raises(ValueError, match="min_fixation_s"):
         LoopConfig(min_fixation_s=-1.0)
+
+
+def test_arbitration_verifies_what_was_only_heard_after_sounds_and_fixations() -> None:
+    """An only-heard direction takes the gaze before the entropy target, after a sound above the
+    threshold and after a fixation; it is skipped when unreachable under ``limits="exclude"``."""
+    from bvm.exploration import GazeTarget
+    from bvm.loop import AuditoryInterest
+
+    ent = GazeTarget(pan=0.2, tilt=0.1, theta=0.2, phi=0.1, index=(0, 1, 2), magnitude=1.0, effort_s=0.1,
+                     n_candidates=1)
+    cfg = LoopConfig(verify_heard="unseen", min_fixation_s=0.3)
+    expl = ExplorationConfig(pan_range_deg=(-180.0, 180.0), tilt_range_deg=(-30.0, 30.0))
+    unseen = AuditoryInterest(theta=2.4, phi=0.2, probability=0.95, t=0.0)
+    d, mem = arbitrate(ent, None, t=0.0, memory=AttentionMemory(), config=cfg, exploration=expl, unseen=unseen,
+                       heading=(0.0, 0.0))
+    assert d.source == "verify" and (d.pan, d.tilt) == (2.4, 0.2)  # held for the travel, then 0.3 s
+    assert mem.hold is not None and mem.hold[0] > 0.3 and mem.visited() == ((2.4, 0.2),)
+    assert arbitrate(ent, None, t=0.1, memory=mem, config=cfg, exploration=expl, unseen=unseen)[0].source == "hold"
+    snd = AuditoryInterest(theta=-0.7, phi=0.0, probability=0.9, t=0.0)
+    d, _ = arbitrate(ent, snd, t=0.0, memory=AttentionMemory(), config=cfg, exploration=expl, unseen=unseen)
+    assert d.source == "audition"
+    high = AuditoryInterest(theta=2.4, phi=math.radians(45.0), probability=0.95, t=0.0)
+    d, _ = arbitrate(ent, None, t=0.0, memory=AttentionMemory(), config=cfg, exploration=expl, unseen=high)
+    assert d.source == "entropy"
+    with pytest.raises(ValueError, match="verify_heard"):
+        LoopConfig(verify_heard="always")
+    with pytest.raises(ValueError, match="verify_min_log_ratio"):
+        LoopConfig(verify_min_log_ratio=0.0)

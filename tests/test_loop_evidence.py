@@ -289,3 +289,70 @@ def test_the_steps_gain_and_entropy_include_the_revision() -> None:
     gain, _ = bof.information_gain(loop.map.state, old, backend="numpy")
     assert d.information_gain == pytest.approx(gain, rel=1e-4)
     np.testing.assert_allclose(loop._H, bof.entropy(loop.map.state, backend="numpy"), rtol=1e-5, atol=1e-6)
+
+
+def test_the_columns_a_frame_informs_match_a_loop() -> None:
+    from bvm.loop.evidence import _findings
+
+    rng = np.random.default_rng(4)
+    lik = _random_likelihood(rng, (4, 6, 5))
+    lik[:, :, 1:3, :] = 1.0  # unseen columns: every pair equal
+    lik[0, 2, 2, 3], lik[1, 2, 2, 3] = 0.5, 0.7  # one informative cell makes its column informed
+    found, informed = _findings(lik, RANGED_MIN_RATIO)
+    expected = np.array([[any(lik[1, i, j, k] != lik[0, i, j, k] for i in range(4)) for k in range(5)]
+                         for j in range(6)])
+    np.testing.assert_array_equal(informed, expected)
+    np.testing.assert_array_equal(found, _ranged_reference(lik, RANGED_MIN_RATIO))
+    assert informed[2, 3] and not informed[1, 0] and informed[0].all()
+
+
+def test_unseen_heard_is_the_most_raised_direction_no_camera_covered() -> None:
+    """Audition raises two directions; the more raised is the one to verify until a vision frame
+    informs it (even without a clear surface) or the head has turned to it; then the other, once
+    its raise reaches the threshold; the seen mask follows the map's rotation."""
+    led = AuditoryLedger(SPEC.shape)
+    aud = _column_likelihood(20.0, SPEC, 3, 2)
+    aud[1, :, 7, 2] = 6.0
+    led.explain([aud])
+    j, k, a = led.unseen_heard(math.log(9.0))
+    assert (j, k) == (3, 2) and a == pytest.approx(math.log(20.0), rel=1e-6)
+    vis = np.ones((2, *SPEC.shape), np.float32)
+    vis[1, 1, 3, 2] = 1.5  # informs the column, no clear surface (ratio < RANGED_MIN_RATIO)
+    led.take_back([vis], BVM(SPEC).state)
+    assert led.K[3, 2] == UNKNOWN and led.seen[3, 2]
+    assert led.unseen_heard(math.log(9.0)) is None  # (7, 2) holds log 6 only
+    assert led.unseen_heard(math.log(5.0))[:2] == (7, 2)
+    near = np.zeros(SPEC.shape[1:], dtype=bool)
+    near[7, 2] = True
+    led.mark_looked_at(near)
+    assert led.unseen_heard(math.log(2.0)) is None
+    led.shift(1, 0, theta_wraps=SPEC.theta_wraps)
+    assert led.seen[2, 2] and led.seen[6, 2] and not led.seen[3, 2]
+
+
+def test_the_head_verifies_a_direction_it_has_only_heard_once() -> None:
+    """Fused loop, camera looking ahead: audition raises a direction behind the head. With
+    ``verify_heard="unseen"`` the head turns there once (``source="verify"``) and then explores;
+    with ``"off"`` it never looks there."""
+    from tests.loop_fakes import InstantHead
+
+    spec = GridSpec(n_rho=4, d_theta_deg=30.0, d_phi_deg=30.0)
+    j, k = 9, 3  # theta 105 deg, phi 15 deg
+    heard = _column_likelihood(30.0, spec, j, k)
+    vis_lik = np.ones((2, *spec.shape), np.float32)
+    vis_lik[0, :2, 6, 2] = 3.0  # ahead: free, then a surface
+    vis_lik[1, 2, 6, 2] = 8.0
+    runs = {}
+    for mode in ("unseen", "off"):
+        clock = FakeClock()
+        aud = [(0.05 + 0.1 * n, LikelihoodFrame(t=0.05 + 0.1 * n, likelihood=heard)) for n in range(3)]
+        vis = [(0.05 + 0.1 * n, LikelihoodFrame(t=0.05 + 0.1 * n, likelihood=vis_lik)) for n in range(30)]
+        cfg = LoopConfig(rate_hz=10.0, egomotion=False, verify_heard=mode)
+        loop = PerceptionLoop(spec, config=cfg, map=BVM(spec), vision=ReplaySource(vis, clock=clock),
+                              audition=ReplaySource(aud, clock=clock), head=InstantHead(), clock=clock)
+        runs[mode] = loop.run(30).diagnostics
+    verify = [d for d in runs["unseen"] if d.gaze_source == "verify"]
+    assert len(verify) == 1
+    assert verify[0].gaze == pytest.approx((spec.theta_centers[j], spec.phi_centers[k]))
+    assert not any(d.gaze_source == "verify" for d in runs["off"])
+    assert all(d.gaze_source in ("entropy", "hold") for d in runs["off"])

@@ -164,8 +164,8 @@ def test_shipped_held_out_sweep_is_valid():
 
     spec = load_sweep(Path(__file__).resolve().parents[1] / "sweeps" / "two_speakers_heldout.toml")
     runs = spec.expand()
-    assert len(runs) == 9 and {r.config.scenario for r in runs} == {"two_speakers"}
-    assert {r.config.equations for r in runs} == {"bvm"} and sorted({r.seed for r in runs}) == [0, 1, 2]
+    assert len(runs) == 30 and {r.config.scenario for r in runs} == {"two_speakers"}
+    assert {r.config.equations for r in runs} == {"bvm"} and sorted({r.seed for r in runs}) == list(range(10))
 
 
 def test_bad_sweep_file_names_the_file(tmp_path):

@@ -16,6 +16,15 @@ Without a field of view to direct (``LoopConfig.entropy_gaze = "with_vision"`` a
 among the modalities) the entropy rule gives no command (``source = "none"``): the head
 finishes its last shift and stays until a sound takes the gaze.
 
+Verifying what was only heard (``LoopConfig.verify_heard = "unseen"``): when no sound takes
+the gaze and no fixation holds it, a direction that audition has raised but no camera frame
+has covered (``unseen``, from :meth:`bvm.loop.evidence.AuditoryLedger.unseen_heard`) takes it
+before the entropy target (``source = "verify"``): the camera then either ranges the source's
+surface or sees the direction empty, and vision explains the auditory evidence away either way.
+Audition's raises lower the entropy of their cells, so the entropy policy alone would not look
+there (a sound source with nothing visible, such as a loudspeaker behind the head, stays a
+false positive for good).
+
 Fixations: with ``min_fixation_s > 0`` every gaze shift is followed by a fixation. After a
 command the entropy rule repeats it (``source = "hold"``) for the shift's travel time (the
 rotation effort from the heading) plus ``min_fixation_s``, so the head dwells where it
@@ -75,8 +84,8 @@ class AttentionMemory:
 class GazeDecision:
     """The commanded gaze: joint angles (radians) and which rule chose them.
 
-    ``source`` is ``"entropy"``, ``"audition"``, ``"hold"`` (a fixation repeating the last
-    command) or ``"none"`` (no command: gaze ``"fixed"``, or no sound takes the gaze while the
+    ``source`` is ``"entropy"``, ``"audition"``, ``"verify"`` (an only-heard direction),
+    ``"hold"`` (a fixation repeating the last command) or ``"none"`` (no command: gaze ``"fixed"``, or no sound takes the gaze while the
     entropy policy is off, :attr:`LoopConfig.entropy_policy_on`; then the angles are NaN).
     """
 
@@ -106,11 +115,13 @@ def arbitrate(
     config: LoopConfig,
     exploration: ExplorationConfig,
     heading: tuple[float, float] | None = None,
+    unseen: AuditoryInterest | None = None,
 ) -> tuple[GazeDecision, AttentionMemory]:
     """Pick the gaze for time ``t`` (seconds); returns the decision and the updated memory.
 
     ``heading`` (pan, tilt) in radians gives the travel time of an auditory gaze shift for
-    the fixation that follows it (None: no travel time).
+    the fixation that follows it (None: no travel time). ``unseen``: a direction heard but not
+    yet seen, to verify before exploring (module docstring; None: nothing to verify).
     """
     if config.gaze == "fixed":
         return GazeDecision(math.nan, math.nan, "none"), memory
@@ -125,10 +136,7 @@ def arbitrate(
         )
         ok = exploration.limits == "clip" or _reachable(interest.theta, interest.phi, exploration)
         if ok and not inhibited:
-            pan, tilt = interest.theta, interest.phi
-            if not exploration.pan_wraps:
-                pan = float(np.clip(pan, *np.radians(exploration.pan_range_deg)))
-            tilt = float(np.clip(tilt, *np.radians(exploration.tilt_range_deg)))
+            pan, tilt = _clipped(interest.theta, interest.phi, exploration)
             travel = 0.0 if heading is None else float(rotation_effort(heading, pan, tilt, config=exploration))
             return GazeDecision(pan, tilt, "audition"), AttentionMemory(
                 recent + ((t, interest.theta, interest.phi),), _fixation(t, travel, pan, tilt, config),
@@ -140,11 +148,22 @@ def arbitrate(
         raise ValueError("gaze mode needs an entropy target")
     if hold is not None:
         return GazeDecision(hold[1], hold[2], "hold"), memory
+    if unseen is not None and (exploration.limits == "clip" or _reachable(unseen.theta, unseen.phi, exploration)):
+        pan, tilt = _clipped(unseen.theta, unseen.phi, exploration)
+        travel = 0.0 if heading is None else float(rotation_effort(heading, pan, tilt, config=exploration))
+        return GazeDecision(pan, tilt, "verify"), AttentionMemory(
+            recent, _fixation(t, travel, pan, tilt, config), shifts + ((t, pan, tilt),))
     pan, tilt = entropy_target.pan, entropy_target.tilt
     fixation = _fixation(t, entropy_target.effort_s, pan, tilt, config)
     if not shifts or shifts[-1][1:] != (pan, tilt):
         shifts += ((t, pan, tilt),)
     return GazeDecision(pan, tilt, "entropy"), AttentionMemory(recent, fixation, shifts)
+
+
+def _clipped(theta: float, phi: float, cfg: ExplorationConfig) -> tuple[float, float]:
+    """Joint angles that look toward map direction ``(theta, phi)``, within the pan/tilt limits."""
+    pan = theta if cfg.pan_wraps else float(np.clip(theta, *np.radians(cfg.pan_range_deg)))
+    return pan, float(np.clip(phi, *np.radians(cfg.tilt_range_deg)))
 
 
 def _fixation(t: float, travel_s: float, pan: float, tilt: float, config: LoopConfig) -> tuple[float, float, float] | None:

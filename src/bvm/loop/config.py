@@ -14,7 +14,8 @@ from dataclasses import asdict, dataclass
 from typing import Any
 from bvm._config_io import checked_kwargs
 
-__all__ = ["LoopConfig", "MODALITIES", "FUSE_MODES", "GAZE_MODES", "ENTROPY_GAZE", "OCCLUSION_PRIORS", "EXPLAIN_AWAY"]
+__all__ = ["LoopConfig", "MODALITIES", "FUSE_MODES", "GAZE_MODES", "ENTROPY_GAZE", "OCCLUSION_PRIORS", "EXPLAIN_AWAY",
+           "VERIFY_HEARD", "VERIFY_MIN_LOG_RATIO"]
 
 #: Modalities that contribute likelihoods (the inertial stream is ``egomotion``).
 MODALITIES = ("vision", "audition")
@@ -36,6 +37,12 @@ OCCLUSION_PRIORS = ("map", "fixed")
 #: the loop takes back from the column's other cells (:mod:`bvm.loop.evidence`); ``"off"``: the
 #: cells keep every block's evidence (the paper's independent cells).
 EXPLAIN_AWAY = ("vision", "off")
+#: Whether the head also turns to verify what it has only heard (:mod:`bvm.loop.attention`):
+#: "unseen" looks at the direction audition has raised most among those no camera frame has
+#: covered, once the raise reaches ``verify_min_log_ratio``; "off" never does.
+VERIFY_HEARD = ("unseen", "off")
+#: Default ``verify_min_log_ratio`` (nats): a raise that takes a cell from even odds to P = 0.9.
+VERIFY_MIN_LOG_RATIO = math.log(9.0)
 
 
 @dataclass(frozen=True)
@@ -73,6 +80,12 @@ class LoopConfig:
     explain_away : {"vision", "off"}
         Whether vision's ranged surfaces explain audition's evidence away from the other cells
         of their directions (:data:`EXPLAIN_AWAY`, :mod:`bvm.loop.evidence`).
+    verify_heard : {"unseen", "off"}
+        With vision explaining audition away and the entropy policy on, whether the head turns
+        to look at a direction it has only heard (:data:`VERIFY_HEARD`).
+    verify_min_log_ratio : float
+        Log-ratio (nats, > 0) that audition must have given a direction's most raised cell
+        before the head goes to verify it (default :data:`VERIFY_MIN_LOG_RATIO`).
     """
 
     rate_hz: float = 10.0
@@ -88,6 +101,8 @@ class LoopConfig:
     entropy_gaze: str = "with_vision"
     occlusion_prior: str = "map"
     explain_away: str = "vision"
+    verify_heard: str = "unseen"
+    verify_min_log_ratio: float = VERIFY_MIN_LOG_RATIO
 
     def __post_init__(self) -> None:
         rate = float(self.rate_hz)
@@ -103,7 +118,8 @@ class LoopConfig:
         if not isinstance(self.egomotion, bool):
             raise TypeError(f"egomotion must be True or False, got {self.egomotion!r}")
         for name, allowed in (("fuse", FUSE_MODES), ("gaze", GAZE_MODES), ("occlusion_prior", OCCLUSION_PRIORS),
-                              ("explain_away", EXPLAIN_AWAY), ("entropy_gaze", ENTROPY_GAZE)):
+                              ("explain_away", EXPLAIN_AWAY), ("entropy_gaze", ENTROPY_GAZE),
+                              ("verify_heard", VERIFY_HEARD)):
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, got {getattr(self, name)!r}")
         for name in ("max_age_s", "inhibition_s"):
@@ -114,6 +130,8 @@ class LoopConfig:
             raise ValueError(f"audio_gaze_threshold must be a probability in [0, 1], got {self.audio_gaze_threshold}")
         if not (math.isfinite(float(self.min_fixation_s)) and float(self.min_fixation_s) >= 0.0):
             raise ValueError(f"min_fixation_s must be a number of seconds >= 0, got {self.min_fixation_s}")
+        if not (math.isfinite(float(self.verify_min_log_ratio)) and float(self.verify_min_log_ratio) > 0.0):
+            raise ValueError(f"verify_min_log_ratio must be a log-ratio > 0 nats, got {self.verify_min_log_ratio}")
         if not 0.0 <= float(self.inhibition_deg) <= 180.0:
             raise ValueError(f"inhibition_deg must lie in [0, 180] degrees, got {self.inhibition_deg}")
 

@@ -78,7 +78,8 @@ class StepDiagnostics:
     gaze : (float, float)
         Commanded (pan, tilt) (radians; NaN when the gaze is fixed).
     gaze_source : str
-        ``"entropy"``, ``"audition"``, ``"hold"`` (fixating after a shift) or ``"none"``.
+        ``"entropy"``, ``"audition"``, ``"verify"`` (an only-heard direction), ``"hold"`` (fixating
+        after a shift) or ``"none"``.
     target_index : tuple of int
         The entropy policy's winning cell ``(rho, theta, phi)`` (``(-1, -1, -1)`` when the gaze is fixed).
     timings : StageTimings

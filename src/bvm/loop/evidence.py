@@ -88,16 +88,19 @@ _OPTS = dict(cache=True, error_model="numpy", fastmath={"nsz", "arcp", "contract
 
 
 @njit(**_OPTS)
-def _find_kernel(lik, min_ratio, out):  # pragma: no cover - compiled; tested against a loop
+def _find_kernel(lik, min_ratio, out, informed):  # pragma: no cover - compiled; tested against a loop
     two, n_rho, n_t, n_p = lik.shape
     for j in range(n_t):
         for k in range(n_p):
             best, arg = -1.0, 0
+            seen = False
             for i in range(n_rho):
                 r = lik[1, i, j, k] / lik[0, i, j, k] if lik[0, i, j, k] > 0 else np.inf
+                seen = seen or lik[1, i, j, k] != lik[0, i, j, k]
                 if r > best:
                     best, arg = r, i
             out[j, k] = arg if best >= min_ratio else (FREE if best < 1.0 else UNKNOWN)
+            informed[j, k] = seen
 
 
 def ranged_surface(likelihood: NDArray[np.floating], *, min_ratio: float = RANGED_MIN_RATIO) -> NDArray[np.intp]:
@@ -108,8 +111,17 @@ def ranged_surface(likelihood: NDArray[np.floating], *, min_ratio: float = RANGE
     if lik.ndim != 4 or lik.shape[0] != 2:
         raise ValueError(f"a likelihood has shape (2, n_rho, n_theta, n_phi), got {lik.shape}")
     out = np.empty(lik.shape[2:], dtype=np.intp)
-    _find_kernel(lik, np.float32(min_ratio), out)
+    _find_kernel(lik, np.float32(min_ratio), out, np.empty(lik.shape[2:], dtype=np.bool_))
     return out
+
+
+def _findings(likelihood: NDArray[np.floating], min_ratio: float) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+    """:func:`ranged_surface` and the columns the frame informs at all (some cell's pair unequal)."""
+    lik = np.ascontiguousarray(likelihood, dtype=np.float32)
+    out = np.empty(lik.shape[2:], dtype=np.intp)
+    informed = np.empty(lik.shape[2:], dtype=np.bool_)
+    _find_kernel(lik, np.float32(min_ratio), out, informed)
+    return out, informed
 
 
 def newest_finding(findings: Sequence[NDArray[np.intp]]) -> NDArray[np.intp]:
@@ -182,6 +194,7 @@ class AuditoryLedger:
         self.min_ratio = float(min_ratio)
         self.A = np.zeros(self.shape, dtype=np.float32)
         self.K = np.full(self.shape[1:], UNKNOWN, dtype=np.intp)  # what vision last found, per direction
+        self.seen = np.zeros(self.shape[1:], dtype=bool)  # directions some vision frame has informed
         self.empty = True  # nothing recorded yet: take_back has nothing to do
 
     def explain(self, audition: Sequence[NDArray[np.floating]]) -> list[NDArray[np.float32]]:
@@ -207,8 +220,11 @@ class AuditoryLedger:
         debited by ``r`` and the directions' findings ``K`` are updated."""
         if not vision:
             return np.zeros(0, np.intp), np.zeros(0, np.float64)
-        found = newest_finding([ranged_surface(lik, min_ratio=self.min_ratio) for lik in vision])
+        frames = [_findings(lik, self.min_ratio) for lik in vision]
+        found = newest_finding([f for f, _ in frames])
         self.K = newest_finding([self.K, found])
+        for _, informed in frames:
+            self.seen |= informed
         if self.empty:
             return np.zeros(0, np.intp), np.zeros(0, np.float64)
         n_max = int(np.count_nonzero(found != UNKNOWN)) * self.shape[0]
@@ -224,3 +240,18 @@ class AuditoryLedger:
             return
         self.A = shift_grid(self.A, d_theta_cells, d_phi_cells, theta_wraps=theta_wraps, fill=0.0)
         self.K = shift_grid(self.K, d_theta_cells, d_phi_cells, theta_wraps=theta_wraps, fill=UNKNOWN)
+        self.seen = shift_grid(self.seen, d_theta_cells, d_phi_cells, theta_wraps=theta_wraps, fill=False)
+
+    def mark_looked_at(self, near: NDArray[np.bool_]) -> None:
+        """Count the directions ``near`` ``(n_theta, n_phi)`` as seen: the head has turned to verify
+        them, whether or not the camera could range anything there (a textureless wall, say)."""
+        self.seen |= near
+
+    def unseen_heard(self, min_log_ratio: float) -> tuple[int, int, float] | None:
+        """The direction ``(j_theta, k_phi, A)`` that audition has raised most, by its most raised
+        cell ``A = max_i A[i, j, k]`` (nats), among those no vision frame has informed, if
+        ``A >= min_log_ratio``; else None. What the loop's ``verify_heard`` looks at."""
+        top = np.where(self.seen, -np.inf, self.A.max(axis=0))
+        j, k = np.unravel_index(int(np.argmax(top)), top.shape)
+        a = float(top[j, k])
+        return (int(j), int(k), a) if a >= min_log_ratio else None

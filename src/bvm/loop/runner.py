@@ -33,7 +33,8 @@ time of the first step), in this order:
    the map is still sure about).
 6. *gradient*, *policy*: eq. 13 (``bvm.filter``) and :func:`bvm.exploration.choose_gaze`
    from the head pose at the step, then :func:`bvm.loop.attention.arbitrate` with the
-   auditory interest.
+   auditory interest and, with ``LoopConfig.verify_heard``, the direction audition has raised
+   most that no camera frame has covered (:meth:`bvm.loop.evidence.AuditoryLedger.unseen_heard`).
 7. *command*: ``Head.command(pan, tilt)``.
 
 :meth:`PerceptionLoop.run` sleeps until each step's due time, so steps are evenly spaced
@@ -251,6 +252,26 @@ class PerceptionLoop:
                 raise TypeError(f"{name} source returned a {type(fr).__name__}, which it cannot carry")
         return liks, interest
 
+    def _columns_within(self, theta: float, phi: float, radius_deg: float) -> NDArray[np.bool_]:
+        """Columns ``(n_theta, n_phi)`` whose centre lies within ``radius_deg`` (great circle) of a direction."""
+        th, ph = np.meshgrid(self.spec.theta_centers, self.spec.phi_centers, indexing="ij")
+        cos_angle = np.cos(ph) * math.cos(phi) * np.cos(th - theta) + np.sin(ph) * math.sin(phi)
+        return cos_angle >= math.cos(math.radians(radius_deg))
+
+    def _unseen_heard(self, t: float) -> AuditoryInterest | None:
+        """The only-heard direction to verify (``LoopConfig.verify_heard``), when a gaze shift is free."""
+        cfg = self.config
+        if cfg.verify_heard == "off" or self.ledger is None or not cfg.entropy_policy_on:
+            return None
+        if self.memory.hold is not None and t < self.memory.hold[0]:
+            return None
+        found = self.ledger.unseen_heard(cfg.verify_min_log_ratio)
+        if found is None:
+            return None
+        j, k, a = found
+        return AuditoryInterest(theta=float(self.spec.theta_centers[j]), phi=float(self.spec.phi_centers[k]),
+                                probability=1.0 / (1.0 + math.exp(-a)), t=t)  # the raise as a probability
+
     # --------------------------------------------------------------------- step
     def step(self) -> StepDiagnostics:
         """Run one step now (no waiting); returns and records its diagnostics."""
@@ -331,10 +352,12 @@ class PerceptionLoop:
         tm["gradient"] = c7 - c6
         decision, self.memory = arbitrate(
             target, interest, t=t_k, memory=self.memory, config=cfg, exploration=self.exploration,
-            heading=(pose.pan, pose.tilt),
+            heading=(pose.pan, pose.tilt), unseen=self._unseen_heard(t_k),
         )
         c8 = time.perf_counter()
         tm["policy"] = c8 - c7
+        if decision.source == "verify" and self.ledger is not None:  # verified once, then left to vision
+            self.ledger.mark_looked_at(self._columns_within(decision.pan, decision.tilt, cfg.inhibition_deg))
         if self.head is not None and decision.source != "none":
             self.head.command(decision.pan, decision.tilt)
         tm["command"] = time.perf_counter() - c8
