@@ -74,7 +74,6 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass
 from collections.abc import Sequence
-from functools import lru_cache
 from typing import Any
 
 import numba
@@ -83,7 +82,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from bvm import filter as bof
 from bvm.geometry import angles_to_direction
-from bvm.grid import GridSpec
+from bvm.grid import GridSpec, column_directions
 from bvm._config_io import checked_kwargs
 
 __all__ = [
@@ -292,17 +291,11 @@ def column_max_sq(grad: ArrayLike, spec: GridSpec) -> NDArray[np.floating]:
     return out
 
 
-@lru_cache(maxsize=8)
-def _column_directions(spec: GridSpec) -> NDArray[np.float64]:
-    """``(n_theta, n_phi, 3)`` unit vectors of the grid's column centres (cached per grid)."""
-    return angles_to_direction(*np.meshgrid(spec.theta_centers, spec.phi_centers, indexing="ij"))
-
-
 def angle_from_heading(spec: GridSpec, *headings: tuple[float, float]) -> NDArray[np.float64]:
     """``(n_theta, n_phi)`` great-circle angle (radians) from each column to the nearest of ``headings`` (pan, tilt)."""
     if not headings:
         raise ValueError("angle_from_heading needs at least one (pan, tilt) heading")
-    directions = _column_directions(spec)
+    directions = column_directions(spec)
     cos = directions @ angles_to_direction(*headings[0])
     for pan, tilt in headings[1:]:
         # One heading at a time: a max over a short last axis is slow in NumPy.

@@ -28,13 +28,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bvm._config_io import checked_kwargs
+from bvm.geometry import angles_to_direction
 
-__all__ = ["GridSpec", "cartesian_cell_count", "cell_count_comparison", "MAX_CELLS"]
+__all__ = ["GridSpec", "column_directions", "cartesian_cell_count", "cell_count_comparison", "MAX_CELLS"]
 
 #: Tolerance (in units of one angular step) for "the step divides the range".
 _DIVIDE_TOL = 1e-9
@@ -356,6 +358,15 @@ def spherical_to_cartesian(
     phi = np.asarray(phi, dtype=np.float64)
     cos_phi = np.cos(phi)
     return rho * cos_phi * np.sin(theta), -rho * np.sin(phi), rho * cos_phi * np.cos(theta)
+
+
+@lru_cache(maxsize=8)
+def column_directions(spec: GridSpec) -> NDArray[np.float64]:
+    """``(n_theta, n_phi, 3)`` unit vectors of the grid's column centres (map frame; cached per
+    grid, read-only)."""
+    d = angles_to_direction(*np.meshgrid(spec.theta_centers, spec.phi_centers, indexing="ij"))
+    d.flags.writeable = False
+    return d
 
 
 def cartesian_cell_count(spec: GridSpec, *, cell_size_m: float = 0.04) -> dict[str, int]:

@@ -43,7 +43,6 @@ import math
 import zipfile
 from collections import OrderedDict
 from dataclasses import dataclass, field
-from functools import lru_cache
 from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, NamedTuple
@@ -54,8 +53,8 @@ from scipy.special import expit, logsumexp
 
 from bvm.audition.binaural import BinauralCues
 from bvm.audition.config import AuditionConfig
-from bvm.geometry import angles_to_direction, direction_to_angles, is_rotation
-from bvm.grid import GridSpec
+from bvm.geometry import direction_to_angles, is_rotation
+from bvm.grid import GridSpec, column_directions
 
 if TYPE_CHECKING:  # pragma: no cover
     from bvm.audition.calibration import CalibrationPlan
@@ -103,15 +102,6 @@ class _IndexMap(NamedTuple):
     heard: NDArray[np.intp]
     direction: NDArray[np.intp]
     distance: NDArray[np.intp]
-
-
-@lru_cache(maxsize=4)
-def _column_directions(spec: GridSpec) -> NDArray[np.float64]:
-    """Unit map-frame direction of every column ``(n_theta, n_phi, 3)`` (read-only, per grid)."""
-    th_e, ph_e = np.meshgrid(spec.theta_centers, spec.phi_centers, indexing="ij")
-    d_e = angles_to_direction(th_e, ph_e)
-    d_e.flags.writeable = False
-    return d_e
 
 
 def _map_cell(raw: NDArray[np.float64], capped: NDArray[np.float64], index: _IndexMap, spec: GridSpec, *,
@@ -326,7 +316,7 @@ class BinauralSensorModel:
         if hit is not None:
             self._cache.move_to_end(key)
             return hit
-        th, ph = direction_to_angles(_column_directions(spec) @ R_EH)  # rows are d_H^T = d_E^T R_EH
+        th, ph = direction_to_angles(column_directions(spec) @ R_EH)  # rows are d_H^T = d_E^T R_EH
         n_az = self.azimuth.size
         j = np.mod(np.rint((th + math.pi) / (2.0 * math.pi / n_az)).astype(np.intp), n_az)
         el = self.elevation

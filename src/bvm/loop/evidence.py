@@ -107,17 +107,14 @@ def ranged_surface(likelihood: NDArray[np.floating], *, min_ratio: float = RANGE
     """What a ranging frame found in each column, ``(n_theta, n_phi)``: the distance index ``k*`` of the
     surface (the cell of largest ratio ``L[1] / L[0]``, if at least ``min_ratio``), :data:`FREE` where
     every cell's ratio is below 1, :data:`UNKNOWN` elsewhere (unseen, or no clear surface)."""
-    lik = np.ascontiguousarray(likelihood, dtype=np.float32)
-    if lik.ndim != 4 or lik.shape[0] != 2:
-        raise ValueError(f"a likelihood has shape (2, n_rho, n_theta, n_phi), got {lik.shape}")
-    out = np.empty(lik.shape[2:], dtype=np.intp)
-    _find_kernel(lik, np.float32(min_ratio), out, np.empty(lik.shape[2:], dtype=np.bool_))
-    return out
+    return _findings(likelihood, min_ratio)[0]
 
 
 def _findings(likelihood: NDArray[np.floating], min_ratio: float) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
     """:func:`ranged_surface` and the columns the frame informs at all (some cell's pair unequal)."""
     lik = np.ascontiguousarray(likelihood, dtype=np.float32)
+    if lik.ndim != 4 or lik.shape[0] != 2:
+        raise ValueError(f"a likelihood has shape (2, n_rho, n_theta, n_phi), got {lik.shape}")
     out = np.empty(lik.shape[2:], dtype=np.intp)
     informed = np.empty(lik.shape[2:], dtype=np.bool_)
     _find_kernel(lik, np.float32(min_ratio), out, informed)
