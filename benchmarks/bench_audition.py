@@ -271,6 +271,14 @@ def calibration_samples() -> dict[str, CueSamples]:
     return samples
 
 
+def pool_model(samples: dict[str, CueSamples], test_name: str):
+    """The fold's model, calibrated on every head but ``test_name`` (and ``POOL_EXCLUDE``); and that pool."""
+    pool = [k for k in samples if k != test_name and k not in POOL_EXCLUDE]
+    model = calibrate_pool([], [], config=BENCH_CONFIG, plan=pool_plan(), tempering=TEMPERING, mixture=MIXTURE,
+                           mirror_ears=MIRROR, samples=CueSamples.concat([samples[k] for k in pool]))
+    return model, pool
+
+
 def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
     heads = _heads()
     cfg = BENCH_CONFIG
@@ -287,9 +295,7 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
     for test_name, test_head in heads.items():
         if FOLDS and test_name not in FOLDS:
             continue
-        pool = [k for k in heads if k != test_name and k not in POOL_EXCLUDE]
-        model = calibrate_pool([], [], config=cfg, plan=plan, samples=CueSamples.concat([samples[k] for k in pool]),
-                               tempering=TEMPERING, mixture=MIXTURE, mirror_ears=MIRROR)
+        model, pool = pool_model(samples, test_name)
         info.setdefault("weights", {})[test_name] = (model.itd_weight, model.ild_weight, model.fb_weight)
         rng = np.random.default_rng(11)
         radius = fit_woodworth_radius([_test_set(heads[k], k) for k in pool], cal_speech, rng)

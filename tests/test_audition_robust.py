@@ -18,7 +18,7 @@ from bvm.audition.multicondition import (ConditionPlan, CueSamples, calibrate_po
                                          simulate_cues, site_log_ratios)
 from bvm.audition.rooms import Room, binaural_room_ir, random_room
 from bvm.audition.synthesis import add_sensor_noise
-from bvm.audition.tracker import DirectionTracker, predict_direction, update_direction
+from bvm.audition.tracker import DirectionTracker, TrackerConfig, predict_direction, update_direction
 from bvm.datasets import data_path
 from bvm.grid import GridSpec
 from bvm.hrtf import SphereHead, load_sofa, woodworth_itd_s
@@ -219,6 +219,120 @@ def test_calibrate_pool_model_cap_and_tracker(pool_samples, tmp_path):
     assert np.isclose(tracker.p.sum(), 1.0)
 
 
+def test_a_head_turn_resolves_the_front_back_tie_of_a_symmetric_head(pool_samples):
+    """On a rigid sphere a source and its front-back mirror give identical static cues (see
+    ``test_rigid_sphere_is_front_back_symmetric``), so blocks from a still head leave the tracker at
+    P(front) = 0.5. Panning the head by +20 deg per block moves the source's head-frame azimuth by
+    -20 deg and its mirror's by +20 deg (Wallach 1940): integrated with the known turn, only the true
+    side stays consistent. Checked for a source in front and one behind; a wrong shift sign would
+    pick the mirror."""
+    s, cfg, plan = pool_samples
+    model = calibrate_pool([], [], config=cfg, plan=plan, samples=s)
+    head = SphereHead(radius_m=0.09)
+    sound, fs = load_sound(data_path("sounds", "cmu_arctic_us_aew_a0001.wav"))
+    sig = active_span(sound, fs, 3.0)
+    n = int(0.3 * FS)
+    pans = (0.0, 20.0, 40.0)
+    for world in (30.0, 150.0):  # front, and its mirror behind (head frame at the end: -10 and 110 deg)
+        ring = sphere_set(head, azimuth_deg=[world - p for p in pans], fs_hz=FS)
+        for turning in (False, True):
+            rng = np.random.default_rng(6)
+            fe = BinauralFrontEnd(cfg)
+            tracker = DirectionTracker(model)
+            prev = 0.0
+            for b, pan in enumerate(pans):
+                pan = pan if turning else 0.0
+                x = add_sensor_noise(fftconvolve(sig[None, b * n: (b + 1) * n], ring.ir[b if turning else 0],
+                                                 axes=-1)[:, :n], 30.0, rng)
+                theta, _ = tracker.step(fe.process(x, FS), 0.3, math.radians(pan - prev))
+                prev = pan
+            p_front = tracker.front_probability()
+            world_est = math.degrees(theta) + prev
+            if not turning:
+                assert abs(p_front - 0.5) < 0.05, (world, p_front)
+            else:
+                p_true = p_front if math.cos(math.radians(world - prev)) > 0 else 1.0 - p_front
+                assert p_true > 0.95, (world, p_front)
+                assert abs((world_est - world + 180.0) % 360.0 - 180.0) <= 12.0, (world, world_est)
+
+
+class _GivenLikelihoods(DirectionTracker):
+    """The tracker fed a given head-frame log-likelihood per block (``cues.lr``) instead of a model's."""
+
+    def direction_log_likelihood(self, cues):
+        return cues.lr
+
+
+def _synthetic_model(n_az: int = 72):
+    from types import SimpleNamespace
+
+    return SimpleNamespace(azimuth=np.radians(np.arange(n_az) * 360.0 / n_az - 180.0), elevation=np.zeros(1),
+                           config=AuditionConfig())
+
+
+def test_tracker_model_averaging_against_the_direct_product_formula():
+    """Without drift or jumps (identity prediction) and with whole-cell turns, each hypothesis'
+    evidence is a direct product: P(Z | M) = (1/N) sum_a prod_t exp(lr_M,t(a - s_t)) (a: the azimuth at
+    the first block, s_t the accumulated pan in cells), and the posterior at the last block is
+    P(M | Z) prod_t exp(lr_M,t(a - s_t)) / (N P(Z | M)) summed over M (shifted to the last pose)."""
+    from types import SimpleNamespace
+
+    model = _synthetic_model()
+    n = model.azimuth.size
+    rng = np.random.default_rng(8)
+    pans_cells = [0, 2, 1, -3]  # turns between blocks (5-deg cells)
+    lrs = [rng.normal(scale=1.5, size=(1, n)) for _ in pans_cells]
+    prior = 0.3
+    tr = _GivenLikelihoods(model, TrackerConfig(drift_deg_per_sqrt_s=1e-9, jump_probability=0.0,
+                                                front_back_cue_prior=prior))
+    for d, lr in zip(pans_cells, lrs):
+        tr.step(SimpleNamespace(detected=True, lr=lr), 0.5, math.radians(5.0 * d))
+    mirror = np.array([int(np.argmin(np.abs(np.angle(np.exp(1j * (math.pi - a - model.azimuth))))))
+                       for a in model.azimuth])
+    joint = {}
+    s_tot = np.cumsum(pans_cells)
+    for m in (0, 1):
+        prod = np.zeros(n)
+        for a in range(n):  # a: cell of the source at the first pose
+            for t, lr in enumerate(lrs):
+                x = lr[0] if m == 0 else np.log(0.5 * (np.exp(lr[0]) + np.exp(lr[0][mirror])))
+                prod[a] += x[(a - s_tot[t]) % n]
+        joint[m] = np.exp(prod) / n  # P(a, Z | M) for a at the first pose
+    ev = np.array([joint[0].sum(), joint[1].sum()])
+    post_m = np.array([prior, 1 - prior]) * ev
+    post_m /= post_m.sum()
+    assert np.allclose(tr.hypothesis_probability, post_m, rtol=1e-9)
+    ref = sum(post_m[m] * joint[m] / ev[m] for m in (0, 1))
+    assert np.allclose(tr.p[0], np.roll(ref, -s_tot[-1]), atol=1e-12)
+
+
+def test_folded_hypothesis_takes_over_when_static_front_back_cues_lie():
+    """Blocks whose lateral information is right but whose front-back cue always names the mirror
+    image (a head unlike the calibration heads). A still head cannot notice; a turning one can.
+    The tracker that always trusts the cues (prior 1, the earlier tracker) ends on the mirror; the
+    default (prior 0.5) moves its weight to the folded hypothesis and ends on the source."""
+    from types import SimpleNamespace
+
+    model = _synthetic_model()
+    az = np.degrees(model.azimuth)
+    world = 40.0
+    ends = {}
+    for prior in (1.0, 0.5):
+        tr = _GivenLikelihoods(model, TrackerConfig(front_back_cue_prior=prior))
+        prev = 0.0
+        for pan in (0.0, 10.0, 20.0, 30.0):
+            head = world - pan
+            lateral = np.degrees(np.arcsin(np.sin(np.radians(az))))
+            lr = -0.5 * ((lateral - math.degrees(math.asin(math.sin(math.radians(head))))) / 4.0) ** 2
+            wrong_side = (np.cos(np.radians(az)) > 0) != (math.cos(math.radians(head)) > 0)
+            lr = lr + 3.0 * wrong_side  # 3 nats for the mirror, every block
+            theta, _ = tr.step(SimpleNamespace(detected=True, lr=lr[None, :]), 0.5, math.radians(pan - prev))
+            prev = pan
+        ends[prior] = ((math.degrees(theta) + prev - world + 180.0) % 360.0 - 180.0, tr.hypothesis_probability[1])
+    assert abs(ends[1.0][0]) > 90.0 and ends[1.0][1] == 0.0  # trusted cues: the mirror
+    assert abs(ends[0.5][0]) <= 5.0 and ends[0.5][1] > 0.99, ends  # folded: the source
+
+
 def test_tracker_prediction_and_update_against_direct_sums():
     rng = np.random.default_rng(5)
     p = rng.random((1, 72))
@@ -233,8 +347,9 @@ def test_tracker_prediction_and_update_against_direct_sums():
     ref /= ref.sum()
     assert np.allclose(q[0], 0.9 * ref + 0.1 / 72, atol=1e-9)
     ll = rng.normal(size=(1, 72))
-    u = update_direction(q, ll)
+    u, log_ev = update_direction(q, ll)
     assert np.allclose(u, q * np.exp(ll) / np.sum(q * np.exp(ll)))
+    assert log_ev == pytest.approx(math.log(np.sum(q * np.exp(ll))))
 
 
 def test_bad_input_is_refused():
@@ -246,3 +361,10 @@ def test_bad_input_is_refused():
         simulate_cues([], [(np.ones(10), FS)])
     with pytest.raises(ValueError, match="same sites"):
         CueSamples.concat([])
+    with pytest.raises(ValueError, match="front_back_cue_prior"):
+        TrackerConfig(front_back_cue_prior=1.5)
+    from types import SimpleNamespace
+
+    tracker = _GivenLikelihoods(_synthetic_model())
+    with pytest.raises(ValueError, match="d_pan_rad"):
+        tracker.step(SimpleNamespace(detected=True, lr=np.zeros((1, 72))), 0.5, math.nan)

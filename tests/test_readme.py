@@ -34,6 +34,8 @@ def test_the_readme_tour_runs_as_written_and_its_results_make_sense():
     np.testing.assert_allclose(state.sum(axis=(0, 1), dtype=np.float64), 1.0, atol=1e-4)
     if "where" in ns:  # the binaural MAP direction of the talker rendered 41 deg to the left
         assert abs(math.degrees(ns["where"].theta) + 41.0) <= 5.0
+    if "tracker" in ns:  # one block through the direction tracker: the same talker
+        assert abs(math.degrees(ns["theta"]) + 41.0) <= 5.0
     if "L_vis" in ns:  # the stereo pair carves free space in front of the surfaces it sees
         L_vis = ns["L_vis"]
         assert L_vis.shape == (2, *m.spec.shape) and np.any(L_vis[0] > L_vis[1])

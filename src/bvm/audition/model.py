@@ -60,7 +60,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from bvm.audition.calibration import CalibrationPlan
     from bvm.hrtf import HRIRSet, SphereHead
 
-__all__ = ["BinauralSensorModel", "MixtureSensorModel", "SourceEstimate", "P_SOURCE_GIVEN_OCCUPIED"]
+__all__ = ["BinauralSensorModel", "MixtureSensorModel", "SourceEstimate", "P_SOURCE_GIVEN_OCCUPIED", "parabolic_peak_azimuth"]
 
 #: Fig. 6 table: P(S_C = 1 | O_C = 1); P(S_C = 1 | O_C = 0) = 0.
 P_SOURCE_GIVEN_OCCUPIED = 0.5
@@ -143,6 +143,24 @@ class SourceEstimate:
     phi: float
     rho: float
     detected: bool
+
+
+def parabolic_peak_azimuth(y: NDArray[np.float64], azimuth: NDArray[np.float64], j: int) -> float:
+    """Azimuth (rad, in [-pi, pi)) of the peak ``j`` of log-domain values ``y`` on a regular periodic
+    azimuth grid, refined by the vertex of the parabola through ``y[j - 1], y[j], y[j + 1]``
+    (at most half a cell; none where the three are not concave).
+
+    >>> az = np.radians(np.arange(-180.0, 180.0, 5.0))
+    >>> y = -0.5 * ((np.degrees(az) - 21.0) / 8.0) ** 2
+    >>> round(math.degrees(parabolic_peak_azimuth(y, az, int(np.argmax(y)))), 6)
+    21.0
+    """
+    n = azimuth.size
+    ym, y0, yp = float(y[(j - 1) % n]), float(y[j]), float(y[(j + 1) % n])
+    den = ym - 2.0 * y0 + yp
+    delta = float(np.clip(0.5 * (ym - yp) / den, -0.5, 0.5)) if den < 0 else 0.0
+    theta = float(azimuth[j]) + delta * 2.0 * math.pi / n
+    return (theta + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass(frozen=True, eq=False)
@@ -300,12 +318,7 @@ class BinauralSensorModel:
         capped = np.clip(lr, -cap, cap)
         top = capped == capped.max()
         i, j, k = np.unravel_index(int(np.argmax(np.where(top, lr, -np.inf))), lr.shape)
-        n_az = self.azimuth.size
-        ym, y0, yp = capped[i, (j - 1) % n_az, k], capped[i, j, k], capped[i, (j + 1) % n_az, k]
-        den = ym - 2.0 * y0 + yp
-        delta = float(np.clip(0.5 * (ym - yp) / den, -0.5, 0.5)) if den < 0 else 0.0
-        theta = float(self.azimuth[j]) + delta * 2.0 * math.pi / n_az
-        theta = (theta + math.pi) % (2.0 * math.pi) - math.pi
+        theta = parabolic_peak_azimuth(capped[i, :, k], self.azimuth, int(j))
         return theta, float(self.elevation[i]), float(self.distance_m[k])
 
     # ------------------------------------------------------------- map side

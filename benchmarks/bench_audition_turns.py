@@ -1,0 +1,201 @@
+"""Front-back resolved by turning the head, on heads the model was not calibrated on (issue 12).
+
+Run: ``python benchmarks/bench_audition_turns.py`` (``make bench``; ``BVM_BENCH_CUE_CACHE``,
+``BVM_BENCH_HEADS`` and the calibration options as in ``bench_audition.py``, whose folds, models
+and test talker it shares). A single block's static cues cannot tell a source from its front-back
+mirror on a symmetric head (the sphere: 50 % for any static-cue method), and rarely can on an
+unseen one in a room. A robot head can turn: with the pan known from the neck's encoders, a
+source in front moves against the turn in the head frame and its mirror image moves with it
+(Wallach 1940). Here a static talker is heard for :data:`N_BLOCKS` consecutive 0.5 s blocks
+while the head either stays still or pans :data:`PAN_STEP_DEG` to the right after every block
+(20 deg/s); :class:`bvm.audition.tracker.DirectionTracker` integrates the blocks with the known
+turns. Scored after the last block, in the world frame (head-frame MAP + pan), on the same
+trials and signals for both: median / p90 azimuth error, front-back %, median lateral error.
+By default the head holds still within a block (quasi-static rendering: each block heard through
+the impulse response of its pose); ``BVM_BENCH_TURN_SUBSTEPS=2`` moves it within the blocks too.
+In a room the room stays fixed and the head turns in it.
+
+Peer on the same blocks: GCC-PHAT + Woodworth per block (radius fitted on the pool heads, as in
+``bench_audition.py``), hemisphere by Wallach's rule: the world azimuth, either hemisphere,
+whose predicted lateral angles ``asin(sin(theta_w - pan_k))`` fit the measured ones best (least
+squares on a 0.1-deg grid). Still, the peer's two hemispheres tie: it is scored on the lateral
+angle only there.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+import time
+
+import numpy as np
+from scipy.signal import fftconvolve
+
+import bench_audition as b
+from bvm.audition import BinauralFrontEnd
+from bvm.audition.gcc import gcc_phat
+from bvm.audition.rooms import binaural_room_ir, random_room
+from bvm.audition.synthesis import add_sensor_noise
+from bvm.audition.tracker import DirectionTracker, TrackerConfig
+
+#: Blocks per trial (0.5 s each) and the head's pan step per block, degrees (to the right).
+N_BLOCKS = 4
+PAN_STEP_DEG = 10.0
+#: ``BVM_BENCH_TURN_SUBSTEPS``: poses per block. 1 (default): the head holds still within a block
+#: and turns between blocks (quasi-static); 2: it also moves within each block, 5 deg after half
+#: of it (a 5-ms crossfade between the two impulse responses), and the tracker is given the
+#: change of the blocks' mean pans.
+SUBSTEPS = int(os.environ.get("BVM_BENCH_TURN_SUBSTEPS", "1"))
+if SUBSTEPS < 1:
+    raise ValueError(f"BVM_BENCH_TURN_SUBSTEPS must be >= 1, got {SUBSTEPS}")
+#: Crossfade between the impulse responses of consecutive poses within a block, seconds.
+CROSSFADE_S = 0.005
+#: Test conditions: (RT60 s, 0 = anechoic; SNR dB).
+CONDITIONS = ((0.0, 30.0), (0.0, 10.0), (0.3, 30.0), (0.3, 10.0), (0.6, 30.0))
+#: A pose's head-frame azimuth must be a measured direction of the test set within this, degrees.
+POSE_TOLERANCE_DEG = 0.6
+#: The peer's world-azimuth grid, degrees (fine enough not to quantise its error).
+PEER_GRID_DEG = np.arange(-180.0, 180.0, 0.1)
+
+
+def _pose_index(t, theta: float) -> int:
+    """Index of the test set's horizontal direction at head-frame azimuth ``theta`` (rad)."""
+    ring = np.flatnonzero(np.abs(t.elevation) < 1e-6)
+    d = np.abs((np.degrees(t.azimuth[ring] - theta) + 180.0) % 360.0 - 180.0)
+    k = int(np.argmin(d))
+    if d[k] > POSE_TOLERANCE_DEG:
+        raise ValueError(f"the test set has no direction at {math.degrees(theta):.1f} deg: use a pan step "
+                         "that is a multiple of its spacing")
+    return int(ring[k])
+
+
+def _pose_irs(t, world: float, pans_deg: np.ndarray, rt60: float, rng: np.random.Generator) -> list[np.ndarray]:
+    """The impulse response of each pose, the head panned ``pans_deg[k]`` (one room for all)."""
+    room = None if rt60 == 0.0 else random_room(rng, rt60_s=rt60, theta=world, phi=0.0,
+                                                 distance_m=b.ROOM_DISTANCE_M)
+    out = []
+    for pan in np.radians(pans_deg):
+        i = _pose_index(t, world - pan)  # a right turn moves a fixed source to the left in the head frame
+        if room is None:
+            out.append(t.ir[i])
+        else:  # the same room; the head turned right by pan (the room's yaw is counter-clockwise)
+            posed = dataclasses.replace(room, yaw_rad=room.yaw_rad - pan)
+            out.append(binaural_room_ir(t, posed, theta=float(t.azimuth[i]), phi=0.0,
+                                        distance_m=b.ROOM_DISTANCE_M, rng=rng))
+    return out
+
+
+def _blocks(irs: list[list[np.ndarray]], speech: np.ndarray, snr: float, rng: np.random.Generator
+            ) -> list[np.ndarray]:
+    """The ear signals of block ``k``, heard through the poses ``irs[k]`` in equal parts (speech
+    continuous across blocks; consecutive poses crossfaded over :data:`CROSSFADE_S`)."""
+    n = int(round(b.BLOCK_S * b.FS))
+    out = []
+    for k, poses in enumerate(irs):
+        parts = [fftconvolve(speech[None, : (k + 1) * n], ir, axes=-1)[:, k * n: (k + 1) * n] for ir in poses]
+        y = parts[0]
+        if len(parts) > 1:
+            t = np.arange(n, dtype=float)
+            ramp = CROSSFADE_S * b.FS
+
+            def rise(edge: float) -> np.ndarray:
+                return np.clip((t - edge) / ramp + 0.5, 0.0, 1.0)
+
+            edges = [h * n / len(parts) for h in range(1, len(parts))]
+            y = sum(((1.0 if h == 0 else rise(edges[h - 1])) - (0.0 if h == len(parts) - 1 else rise(edges[h])))
+                    * part for h, part in enumerate(parts))
+        out.append(add_sensor_noise(y, snr, rng))
+    return out
+
+
+def _wallach(laterals_rad: list[float], pans_deg: np.ndarray) -> float:
+    """World azimuth (rad) whose lateral angles under the pans fit the measured ones best."""
+    th = np.radians(PEER_GRID_DEG)[:, None] - np.radians(pans_deg)[None, :]
+    cost = np.sum((np.arcsin(np.sin(th)) - np.asarray(laterals_rad)[None, :]) ** 2, axis=1)
+    return float(np.radians(PEER_GRID_DEG[int(np.argmin(cost))]))
+
+
+def _score(est: list[float], true: list[float]) -> tuple[float, float, float, float]:
+    err = [b._err_deg(e, w) for e, w in zip(est, true)]
+    lat = [b._lateral_err_deg(e, w) for e, w in zip(est, true)]
+    fb = [c for c in (b._front_back(e, w) for e, w in zip(est, true)) if c is not None]
+    return (float(np.median(err)), float(np.percentile(err, 90)), 100.0 * float(np.mean(fb)), float(np.median(lat)))
+
+
+#: The trackers compared: the default (both head hypotheses, ``front_back_cue_prior = 0.5``) and one
+#: that always trusts the static front-back cues (prior 1: a single filter, the earlier tracker).
+TRACKERS = {"default": TrackerConfig(), "cues trusted": TrackerConfig(front_back_cue_prior=1.0)}
+#: Result columns: (pose, tracker or peer).
+COLUMNS = (("still", "default"), ("turning", "default"), ("turning", "cues trusted"), ("turning", "peer"))
+
+
+def _trial(model, t, world: float, irs_by_pose: dict[str, list[list[np.ndarray]]], pans_by_pose: dict[str, np.ndarray],
+           speech: np.ndarray, snr: float, seed: int, radius: float) -> dict[tuple[str, str], float]:
+    """World-frame estimates after the last block, per (pose, tracker); the peer's per pose."""
+    out = {}
+    for pose, pans in pans_by_pose.items():
+        fe = BinauralFrontEnd(model.config)
+        trackers = {k: DirectionTracker(model, cfg) for k, cfg in TRACKERS.items()}
+        prev = 0.0
+        lat = []
+        theta = {}
+        for x, pan in zip(_blocks(irs_by_pose[pose], speech, snr, np.random.default_rng(seed)), pans):
+            cues = fe.process(x, b.FS)
+            for k, tr in trackers.items():
+                theta[k] = tr.step(cues, b.BLOCK_S, math.radians(pan - prev))[0]
+            prev = pan
+            lat.append(b.woodworth_lateral(gcc_phat(x, b.FS, b.GCC_MAX_LAG_S), radius))
+        for k, th in theta.items():
+            out[(pose, k)] = th + math.radians(prev)
+        out[(pose, "peer")] = _wallach(lat, pans)
+    return out
+
+
+def main() -> None:
+    t0 = time.perf_counter()
+    samples = b.calibration_samples()
+    heads = b._heads()
+    speech = np.concatenate(b._sounds(b.TEST_SOUNDS)[:3])
+    cal_speech = b._sounds(b.CAL_SOUNDS)
+    poses = (PAN_STEP_DEG / SUBSTEPS) * np.arange(N_BLOCKS * SUBSTEPS)  # every pose, in hearing order
+    pans = {"still": np.zeros(N_BLOCKS), "turning": poses.reshape(N_BLOCKS, SUBSTEPS).mean(axis=1)}
+    print(f"{N_BLOCKS} blocks of {b.BLOCK_S} s, pan step {PAN_STEP_DEG:g} deg per block, {SUBSTEPS} pose(s) per "
+          "block; cells: median / p90 azimuth error (deg) / front-back % / lateral (deg), after the last "
+          "block, world frame")
+    print("| test head | RT60 s | SNR dB | trials | still, tracked | **turning, tracked** | turning, tracked, "
+          "cues trusted | turning, GCC-PHAT+Woodworth+Wallach | still, peer lateral |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, head in heads.items():
+        if b.FOLDS and name not in b.FOLDS:
+            continue
+        model, pool = b.pool_model(samples, name)
+        rng = np.random.default_rng(23)
+        radius = b.fit_woodworth_radius([b._test_set(heads[k], k) for k in pool], cal_speech, rng)
+        t = b._test_set(head, name)
+        idx = b._test_directions(t, name)
+        for rt60, snr in CONDITIONS:
+            est: dict[tuple[str, str], list[float]] = {}
+            true = []
+            for i in idx:
+                world = float(t.azimuth[i])
+                start = int(rng.integers(0, speech.size - (N_BLOCKS + 1) * int(b.BLOCK_S * b.FS)))
+                irs = _pose_irs(t, world, poses, rt60, rng)  # the still head keeps the first pose
+                seed = int(rng.integers(2 ** 32))  # both poses hear the same room, speech and noise draws
+                by_block = [irs[k * SUBSTEPS: (k + 1) * SUBSTEPS] for k in range(N_BLOCKS)]
+                got = _trial(model, t, world, {"still": [[irs[0]]] * N_BLOCKS, "turning": by_block}, pans,
+                             speech[start:], snr, seed, radius)
+                for k, v in got.items():
+                    est.setdefault(k, []).append(v)
+                true.append(world)
+            cells = [_score(est[c], true) for c in COLUMNS]
+            lat_still = float(np.median([b._lateral_err_deg(e, w) for e, w in zip(est[("still", "peer")], true)]))
+            text = [f"{v[0]:.1f} / {v[1]:.0f} / {v[2]:.0f} / {v[3]:.2f}" for v in cells]
+            text[1] = f"**{text[1]}**"
+            print(f"| {name} | {rt60:g} | {snr:g} | {len(true)} | " + " | ".join(text) + f" | {lat_still:.2f} |",
+                  flush=True)
+    print(f"({time.perf_counter() - t0:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
