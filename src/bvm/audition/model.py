@@ -60,7 +60,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from bvm.audition.calibration import CalibrationPlan
     from bvm.hrtf import HRIRSet, SphereHead
 
-__all__ = ["BinauralSensorModel", "MixtureSensorModel", "SourceEstimate", "P_SOURCE_GIVEN_OCCUPIED", "parabolic_peak_azimuth"]
+__all__ = ["BinauralSensorModel", "MixtureSensorModel", "SourceEstimate", "P_SOURCE_GIVEN_OCCUPIED",
+           "parabolic_peak_azimuth"]
 
 #: Fig. 6 table: P(S_C = 1 | O_C = 1); P(S_C = 1 | O_C = 0) = 0.
 P_SOURCE_GIVEN_OCCUPIED = 0.5

@@ -25,7 +25,8 @@ above, and weighs them by their evidence (Bayesian model averaging)::
     P(M | Z_1..t) ~ P(M) prod_t sum_a p_t^-(a | M) exp(lr_M(a))      p_t(a) = sum_M P(M | Z_1..t) p_t(a | M)
 
 with ``P(M = cues) = TrackerConfig.front_back_cue_prior``. The first block cannot tell them
-apart (both predict the same mean), nor can a still head beyond a factor 2 per block; a head turn
+apart (both predict the same mean), nor can a still head beyond about a factor 2 per block (a
+consistent cue against a prediction split between a direction and its mirror); a head turn
 can: the mirror image of a fixed source moves with the pan, so cues that keep naming the mirror
 stop predicting the blocks and the folded hypothesis, whose front-back comes from the turn alone
 (Wallach 1940), takes over. The map (Bayesian occupancy filter) integrates the per-cell
@@ -102,6 +103,8 @@ def update_direction(p: NDArray[np.float64], log_lik: NDArray[np.float64]) -> tu
 
 #: Cells within this relative distance of the maximum belong to the peak's plateau.
 PLATEAU_RTOL = 1e-9
+#: |cos theta| below this counts as exactly lateral (half front, half back).
+LATERAL_COS_TOL = 1e-9
 
 
 def peak_azimuth(p_row: NDArray[np.float64], azimuth: NDArray[np.float64], j: int) -> float:
@@ -177,7 +180,7 @@ class DirectionTracker:
         tie (a source in front moves against the pan in the head frame, its mirror image with it).
         """
         c = np.cos(self.model.azimuth)
-        side = np.where(np.abs(c) < 1e-9, 0.5, (c > 0).astype(float))
+        side = np.where(np.abs(c) < LATERAL_COS_TOL, 0.5, (c > 0).astype(float))
         return float(np.sum(self.p * side[None, :]))
 
     def step(self, cues: BinauralCues, dt_s: float, d_pan_rad: float = 0.0) -> tuple[float, float]:
