@@ -130,7 +130,7 @@ TRACKERS = {"default": TrackerConfig(), "cues trusted": TrackerConfig(front_back
 COLUMNS = (("still", "default"), ("turning", "default"), ("turning", "cues trusted"), ("turning", "peer"))
 
 
-def _trial(model, t, world: float, irs_by_pose: dict[str, list[list[np.ndarray]]], pans_by_pose: dict[str, np.ndarray],
+def _trial(model, irs_by_pose: dict[str, list[list[np.ndarray]]], pans_by_pose: dict[str, np.ndarray],
            speech: np.ndarray, snr: float, seed: int, radius: float) -> dict[tuple[str, str], float]:
     """World-frame estimates after the last block, per (pose, tracker); the peer's per pose."""
     out = {}
@@ -183,7 +183,7 @@ def main() -> None:
                 irs = _pose_irs(t, world, poses, rt60, rng)  # the still head keeps the first pose
                 seed = int(rng.integers(2 ** 32))  # both poses hear the same room, speech and noise draws
                 by_block = [irs[k * SUBSTEPS: (k + 1) * SUBSTEPS] for k in range(N_BLOCKS)]
-                got = _trial(model, t, world, {"still": [[irs[0]]] * N_BLOCKS, "turning": by_block}, pans,
+                got = _trial(model, {"still": [[irs[0]]] * N_BLOCKS, "turning": by_block}, pans,
                              speech[start:], snr, seed, radius)
                 for k, v in got.items():
                     est.setdefault(k, []).append(v)

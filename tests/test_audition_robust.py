@@ -4,6 +4,7 @@ multi-condition calibration with fitted tempering, the cap in every question, th
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -264,8 +265,6 @@ class _GivenLikelihoods(DirectionTracker):
 
 
 def _synthetic_model(n_az: int = 72):
-    from types import SimpleNamespace
-
     return SimpleNamespace(azimuth=np.radians(np.arange(n_az) * 360.0 / n_az - 180.0), elevation=np.zeros(1),
                            config=AuditionConfig())
 
@@ -275,8 +274,6 @@ def test_tracker_model_averaging_against_the_direct_product_formula():
     evidence is a direct product: P(Z | M) = (1/N) sum_a prod_t exp(lr_M,t(a - s_t)) (a: the azimuth at
     the first block, s_t the accumulated pan in cells), and the posterior at the last block is
     P(M | Z) prod_t exp(lr_M,t(a - s_t)) / (N P(Z | M)) summed over M (shifted to the last pose)."""
-    from types import SimpleNamespace
-
     model = _synthetic_model()
     n = model.azimuth.size
     rng = np.random.default_rng(8)
@@ -311,8 +308,6 @@ def test_folded_hypothesis_takes_over_when_static_front_back_cues_lie():
     image (a head unlike the calibration heads). A still head cannot notice; a turning one can.
     The tracker that always trusts the cues (prior 1, the earlier tracker) ends on the mirror; the
     default (prior 0.5) moves its weight to the folded hypothesis and ends on the source."""
-    from types import SimpleNamespace
-
     model = _synthetic_model()
     az = np.degrees(model.azimuth)
     world = 40.0
@@ -363,8 +358,6 @@ def test_bad_input_is_refused():
         CueSamples.concat([])
     with pytest.raises(ValueError, match="front_back_cue_prior"):
         TrackerConfig(front_back_cue_prior=1.5)
-    from types import SimpleNamespace
-
     tracker = _GivenLikelihoods(_synthetic_model())
     with pytest.raises(ValueError, match="d_pan_rad"):
         tracker.step(SimpleNamespace(detected=True, lr=np.zeros((1, 72))), 0.5, math.nan)

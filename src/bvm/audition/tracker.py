@@ -159,12 +159,15 @@ class DirectionTracker:
         self.p_given = np.full((2, n_el, n_az), 1.0 / (n_el * n_az))
         prior = self.config.front_back_cue_prior
         self.hypothesis_probability = np.array([prior, 1.0 - prior])
-        self.p = self.p_given[0].copy()
+
+    @property
+    def p(self) -> NDArray[np.float64]:
+        """``(n_el, n_az)``: the model-averaged posterior ``sum_M P(M | Z) p(a | M)``."""
+        return np.tensordot(self.hypothesis_probability, self.p_given, axes=1)
 
     def direction_log_likelihood(self, cues: BinauralCues) -> NDArray[np.float64]:
         """``(n_el, n_az)``: the capped tempered log-ratio, distances marginalised (equal weights)."""
-        cap = self.model.config.max_log_ratio
-        lr = np.clip(self.model.log_ratio_table(cues), -cap, cap)
+        lr = self.model.capped_log_ratio_table(cues)
         return logsumexp(lr, axis=-1) - math.log(lr.shape[-1])
 
     def folded(self, log_lik: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -206,6 +209,6 @@ class DirectionTracker:
                 self.p_given[m], log_ev = update_direction(self.p_given[m], lr_m)
                 log_w[m] += log_ev
             self.hypothesis_probability = np.exp(log_w - logsumexp(log_w))
-        self.p = np.tensordot(self.hypothesis_probability, self.p_given, axes=1)
-        i, j = np.unravel_index(int(np.argmax(self.p)), self.p.shape)
-        return peak_azimuth(self.p[i], self.model.azimuth, int(j)), float(self.model.elevation[i])
+        p = self.p
+        i, j = np.unravel_index(int(np.argmax(p)), p.shape)
+        return peak_azimuth(p[i], self.model.azimuth, int(j)), float(self.model.elevation[i])
