@@ -12,7 +12,8 @@ while the head either stays still or pans :data:`PAN_STEP_DEG` to the right afte
 turns. Scored after the last block, in the world frame (head-frame MAP + pan), on the same
 trials and signals for both: median / p90 azimuth error, front-back %, median lateral error.
 By default the head holds still within a block (quasi-static rendering: each block heard through
-the impulse response of its pose); ``BVM_BENCH_TURN_SUBSTEPS=2`` moves it within the blocks too.
+the impulse response of its pose); ``BVM_BENCH_TURN_SUBSTEPS=2`` moves it within the blocks too;
+``BVM_BENCH_ADAPT_LABELS=24`` first adapts each model to its test head on 24 labelled blocks.
 In a room the room stays fixed and the head turns in it.
 
 Peer on the same blocks: GCC-PHAT + Woodworth per block (radius fitted on the pool heads, as in
@@ -33,7 +34,8 @@ import numpy as np
 from scipy.signal import fftconvolve
 
 import bench_audition as b
-from bvm.audition import BinauralFrontEnd
+import bench_audition_adapt as ba
+from bvm.audition import BinauralFrontEnd, adapt_model, fit_adaptation
 from bvm.audition.gcc import gcc_phat
 from bvm.audition.rooms import binaural_room_ir, random_room
 from bvm.audition.synthesis import add_sensor_noise
@@ -49,6 +51,12 @@ PAN_STEP_DEG = 10.0
 SUBSTEPS = int(os.environ.get("BVM_BENCH_TURN_SUBSTEPS", "1"))
 if SUBSTEPS < 1:
     raise ValueError(f"BVM_BENCH_TURN_SUBSTEPS must be >= 1, got {SUBSTEPS}")
+#: ``BVM_BENCH_ADAPT_LABELS``: 0 (default) tests each fold's model as calibrated; ``k`` > 0 first adapts it
+#: to the test head (:func:`bvm.audition.fit_adaptation`) on ``k`` labelled 0.5 s blocks from the cameras'
+#: field of view, heard in the trial's condition with the head still (``bench_audition_adapt.py``).
+ADAPT_LABELS = int(os.environ.get("BVM_BENCH_ADAPT_LABELS", "0"))
+if ADAPT_LABELS < 0:
+    raise ValueError(f"BVM_BENCH_ADAPT_LABELS must be >= 0, got {ADAPT_LABELS}")
 #: Crossfade between the impulse responses of consecutive poses within a block, seconds.
 CROSSFADE_S = 0.005
 #: Test conditions: (RT60 s, 0 = anechoic; SNR dB).
@@ -158,10 +166,11 @@ def main() -> None:
     heads = b._heads()
     speech = np.concatenate(b._sounds(b.TEST_SOUNDS)[:3])
     cal_speech = b._sounds(b.CAL_SOUNDS)
+    ba_tests = b._sounds(b.TEST_SOUNDS)
     poses = (PAN_STEP_DEG / SUBSTEPS) * np.arange(N_BLOCKS * SUBSTEPS)  # every pose, in hearing order
     pans = {"still": np.zeros(N_BLOCKS), "turning": poses.reshape(N_BLOCKS, SUBSTEPS).mean(axis=1)}
     print(f"{N_BLOCKS} blocks of {b.BLOCK_S} s, pan step {PAN_STEP_DEG:g} deg per block, {SUBSTEPS} pose(s) per "
-          "block; cells: median / p90 azimuth error (deg) / front-back % / lateral (deg), after the last "
+          f"block; models {'adapted on %d labels' % ADAPT_LABELS if ADAPT_LABELS else 'as calibrated'}; cells: median / p90 azimuth error (deg) / front-back % / lateral (deg), after the last "
           "block, world frame")
     print("| test head | RT60 s | SNR dB | trials | still, tracked | **turning, tracked** | turning, tracked, "
           "cues trusted | turning, GCC-PHAT+Woodworth+Wallach | still, peer lateral |")
@@ -177,13 +186,21 @@ def main() -> None:
         for rt60, snr in CONDITIONS:
             est: dict[tuple[str, str], list[float]] = {}
             true = []
+            used = model
+            if ADAPT_LABELS:
+                lab = ba.labelled_blocks(t, idx, ba_tests, rt60, snr, BinauralFrontEnd(model.config),
+                                         np.random.default_rng(21), ADAPT_LABELS)
+                fit = fit_adaptation(model, [c for _, c, _ in lab], [t.azimuth[i] for i, _, _ in lab])
+                used = adapt_model(model, offset_rad=fit.offset_rad, itd_scale=fit.itd_scale)
+                print(f"  (adapted on {ADAPT_LABELS} labels: midline {math.degrees(fit.offset_rad):+.2f} deg, "
+                      f"ITD scale {fit.itd_scale:.3f})", flush=True)
             for i in idx:
                 world = float(t.azimuth[i])
                 start = int(rng.integers(0, speech.size - (N_BLOCKS + 1) * int(b.BLOCK_S * b.FS)))
                 irs = _pose_irs(t, world, poses, rt60, rng)  # the still head keeps the first pose
                 seed = int(rng.integers(2 ** 32))  # both poses hear the same room, speech and noise draws
                 by_block = [irs[k * SUBSTEPS: (k + 1) * SUBSTEPS] for k in range(N_BLOCKS)]
-                got = _trial(model, {"still": [[irs[0]]] * N_BLOCKS, "turning": by_block}, pans,
+                got = _trial(used, {"still": [[irs[0]]] * N_BLOCKS, "turning": by_block}, pans,
                              speech[start:], snr, seed, radius)
                 for k, v in got.items():
                     est.setdefault(k, []).append(v)

@@ -298,7 +298,7 @@ class _GivenLikelihoods(DirectionTracker):
 
 def _synthetic_model(n_az: int = 72):
     return SimpleNamespace(azimuth=np.radians(np.arange(n_az) * 360.0 / n_az - 180.0), elevation=np.zeros(1),
-                           config=AuditionConfig())
+                           midline_rad=0.0, config=AuditionConfig())
 
 
 def test_tracker_model_averaging_against_the_direct_product_formula():

@@ -35,6 +35,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "bvm.commands.calibrate_stereo",
     "bvm.commands.calibrate_imu_camera",
     "bvm.commands.calibrate_audio",
+    "bvm.commands.adapt_audio",
     "bvm.commands.replay",
     "bvm.commands.export",
 )

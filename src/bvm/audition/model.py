@@ -74,12 +74,20 @@ _MIXTURE_FORMAT = "bvm-binaural-mixture-1"
 _TIE_BREAK = 1e-6
 
 
-def front_back_mirror(azimuth: NDArray[np.float64]) -> NDArray[np.intp]:
-    """Index of the front-back mirror ``pi - theta`` of every azimuth of a regular grid starting at -pi
-    (the nearest grid azimuth when ``pi - theta`` is not on it)."""
+def front_back_mirror(azimuth: NDArray[np.float64], midline_rad: float = 0.0) -> NDArray[np.intp]:
+    """Index of the front-back mirror ``2 m + pi - theta`` of every azimuth of a regular grid starting at
+    -pi, reflected in the ears' acoustic midline at azimuth ``m = midline_rad`` (the nearest grid azimuth
+    when the mirror is not on it).
+
+    >>> az = np.radians(np.arange(-180.0, 180.0, 10.0))
+    >>> [int(round(math.degrees(az[i]))) for i in front_back_mirror(az)[[18, 20]]]  # 0 -> 180, 20 -> 160
+    [-180, 160]
+    >>> int(round(math.degrees(az[front_back_mirror(az, math.radians(-10.0))[20]])))  # 20 -> 140
+    140
+    """
     n = azimuth.size
     d = 2.0 * math.pi / n
-    return np.mod(np.rint((math.pi - azimuth + math.pi) / d).astype(np.intp), n)
+    return np.mod(np.rint((2.0 * midline_rad + math.pi - azimuth + math.pi) / d).astype(np.intp), n)
 
 
 def front_back_term(lr_ild: NDArray[np.float64], mirror: NDArray[np.intp], axis: int = 1) -> NDArray[np.float64]:
@@ -185,7 +193,9 @@ class BinauralSensorModel:
     the bracket being ``log 2 P(this hemisphere | ILDs)`` of the mirror pair: bounded above by
     ``log 2``, equal for the two mirror images when the ILDs cannot tell them apart, so it
     decides front from back without pulling the lateral angle (left to the ITD, and to the
-    ``w_ild`` term, which may then be small).
+    ``w_ild`` term, which may then be small). ``midline_rad``: the head-frame azimuth of the ears'
+    acoustic midline, in which that mirror (and the tracker's front-back fold) reflects: 0 for a
+    calibrated model; :func:`bvm.audition.adaptation.adapt_model` moves it with the tables.
     """
 
     config: AuditionConfig
@@ -201,6 +211,7 @@ class BinauralSensorModel:
     itd_weight: float = 1.0
     ild_weight: float = 1.0
     fb_weight: float = 0.0
+    midline_rad: float = 0.0
     # per instance (not copied by dataclasses.replace): its index maps depend on the config
     _cache: OrderedDict = field(default_factory=OrderedDict, init=False, repr=False, compare=False)
 
@@ -226,6 +237,10 @@ class BinauralSensorModel:
         if isinstance(w, bool) or not (isinstance(w, (int, float)) and math.isfinite(w) and w >= 0):
             raise ValueError(f"fb_weight must be a finite number >= 0, got {w!r}")
         object.__setattr__(self, "fb_weight", float(w))
+        m = self.midline_rad
+        if isinstance(m, bool) or not (isinstance(m, (int, float)) and math.isfinite(m) and abs(m) < math.pi / 2):
+            raise ValueError(f"midline_rad must be a finite azimuth within +-pi/2 rad, got {m!r}")
+        object.__setattr__(self, "midline_rad", float(m))
         if np.any(self.itd_sd_s <= 0) or np.any(self.ild_sd_db <= 0):
             raise ValueError("calibrated standard deviations must be > 0")
         d_az = 2.0 * math.pi / n_az
@@ -275,7 +290,7 @@ class BinauralSensorModel:
         lr_ild = lr_ild.reshape(self.ild_mean_db.shape[:3])
         out = self.itd_weight * lr_dir[:, :, None] + self.ild_weight * lr_ild
         if self.fb_weight > 0.0:  # + w_fb [log 2 - log(1 + exp(L(pi - theta) - L(theta)))]
-            out = out + self.fb_weight * front_back_term(lr_ild, front_back_mirror(self.azimuth))
+            out = out + self.fb_weight * front_back_term(lr_ild, front_back_mirror(self.azimuth, self.midline_rad))
         return out
 
     def itd_misfit_sd(self, cues: BinauralCues) -> float:
@@ -428,7 +443,7 @@ class BinauralSensorModel:
         path = Path(path)
         meta = json.dumps({"format": _FORMAT, "config": self.config.to_dict(), "provenance": self.provenance,
                            "itd_weight": self.itd_weight, "ild_weight": self.ild_weight,
-                           "fb_weight": self.fb_weight})
+                           "fb_weight": self.fb_weight, "midline_rad": self.midline_rad})
         with path.open("wb") as f:
             np.savez_compressed(f, meta=np.array(meta), **{k: getattr(self, k) for k in self._ARRAYS})
         return path
@@ -459,13 +474,14 @@ class BinauralSensorModel:
             config = AuditionConfig.from_dict(cfg)
             w = {"itd_weight": float(meta.get("itd_weight", 1.0)), "ild_weight": float(meta.get("ild_weight", 1.0)),
                  "fb_weight": float(meta.get("fb_weight", 0.0))}
+            midline = float(meta.get("midline_rad", 0.0))  # files written before adaptation: 0
             if is_mixture:  # a mixture file read through either class gives the mixture
                 grid = {k: arrays[k] for k in ("azimuth", "elevation", "distance_m", "centre_frequencies_hz")}
-                comps = tuple(BinauralSensorModel(config=config, **grid, **ca, **cw)
+                comps = tuple(BinauralSensorModel(config=config, **grid, **ca, **cw, midline_rad=midline)
                               for ca, cw in zip(comp_arrays, meta["component_weights"]))
                 return MixtureSensorModel(config=config, provenance=meta["provenance"], **w, **arrays,
-                                          components=comps, log_prior=tuple(meta["log_prior"]))
-            return cls(config=config, provenance=meta["provenance"], **w, **arrays)
+                                          midline_rad=midline, components=comps, log_prior=tuple(meta["log_prior"]))
+            return cls(config=config, provenance=meta["provenance"], **w, **arrays, midline_rad=midline)
         except (EOFError, OSError, KeyError, TypeError, ValueError, zipfile.BadZipFile) as exc:
             # empty, truncated or damaged files, missing arrays, bad JSON, a config out of range
             if isinstance(exc, ValueError) and str(path) in str(exc):
@@ -521,6 +537,8 @@ class MixtureSensorModel(BinauralSensorModel):
             for name in ("azimuth", "elevation", "distance_m", "centre_frequencies_hz"):
                 if not np.array_equal(getattr(c, name), getattr(self, name)):
                     raise ValueError(f"components[{i}].{name} differs from the pooled table's")
+            if c.midline_rad != self.midline_rad:
+                raise ValueError(f"components[{i}].midline_rad differs from the pooled table's")
         object.__setattr__(self, "components", comps)
         lp = np.zeros(len(comps) + 1) if len(self.log_prior) == 0 else np.asarray(self.log_prior, dtype=np.float64)
         if lp.shape != (len(comps) + 1,) or not np.all(np.isfinite(lp)):
@@ -541,7 +559,7 @@ class MixtureSensorModel(BinauralSensorModel):
         path = Path(path)
         meta = json.dumps({"format": _MIXTURE_FORMAT, "config": self.config.to_dict(), "provenance": self.provenance,
                            "itd_weight": self.itd_weight, "ild_weight": self.ild_weight, "fb_weight": self.fb_weight,
-                           "n_components": len(self.components), "log_prior": list(self.log_prior),
+                           "midline_rad": self.midline_rad, "n_components": len(self.components), "log_prior": list(self.log_prior),
                            "component_weights": [{"itd_weight": c.itd_weight, "ild_weight": c.ild_weight,
                                                   "fb_weight": c.fb_weight} for c in self.components]})
         arrays = {k: getattr(self, k) for k in self._ARRAYS}

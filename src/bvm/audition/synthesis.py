@@ -9,6 +9,7 @@ independent per ear) at a given signal-to-noise ratio, and a competing second so
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,7 +22,7 @@ from scipy.signal import fftconvolve
 from bvm.audition.binaural import resample_to
 from bvm.hrtf import HRIRSet, SphereHead
 
-__all__ = ["load_sound", "render_binaural", "render_mixture", "add_sensor_noise", "BinauralSource",
+__all__ = ["load_binaural", "load_sound", "render_binaural", "render_mixture", "add_sensor_noise", "BinauralSource",
            "SPHERE_TAPS_S"]
 
 #: Length of sphere-model impulse responses, seconds (the response lasts under 2 ms).
@@ -39,6 +40,31 @@ def load_sound(path: str | Path) -> tuple[NDArray[np.float64], float]:
     x = x.astype(np.float64)
     if x.ndim == 2:
         x = x.mean(axis=1)
+    return x, float(fs)
+
+
+def load_binaural(path: str | Path) -> tuple[NDArray[np.float64], float]:
+    """Read a two-channel WAV recording as float64 ears ``(2, n)`` (left, right) in [-1, 1] and its rate
+    in Hz; a file that is not a WAV, is truncated, holds another channel count, no samples or non-finite
+    samples is refused with the reason."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"binaural recording not found: {path}")
+    try:
+        fs, data = wavfile.read(str(path))
+    except (ValueError, EOFError, OSError, struct.error) as exc:  # not a WAV, truncated, damaged
+        raise ValueError(f"{path} is not a readable WAV file ({exc})") from exc
+    x = np.asarray(data)
+    if x.ndim != 2 or x.shape[1] != 2:
+        raise ValueError(f"{path}: a binaural recording needs 2 channels (left, right), got "
+                         f"{1 if x.ndim == 1 else x.shape[1]}")
+    if x.shape[0] == 0:
+        raise ValueError(f"{path} holds no samples")
+    if np.issubdtype(x.dtype, np.integer):
+        x = x.astype(np.float64) / float(np.iinfo(x.dtype).max + 1)
+    x = np.ascontiguousarray(x.astype(np.float64).T)
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{path} contains NaN or infinite samples")
     return x, float(fs)
 
 

@@ -19,7 +19,8 @@ on they can be wrong for whole regions, block after block (a rigid sphere has no
 calibrated on heads with pinnae reads "front" into it), and blocks that repeat one bias are not
 independent evidence. The filter therefore runs two hypotheses about the head, ``M = cues``
 (the likelihood as it is) and ``M = folded`` (the same likelihood with its front-back
-information removed: ``lr_f(a) = log((exp lr(a) + exp lr(pi - a)) / 2)``), each its own HMM
+information removed: ``lr_f(a) = log((exp lr(a) + exp lr(a_m)) / 2)``, ``a_m = 2 m + pi - a`` the
+mirror in the model's acoustic midline ``m = model.midline_rad``), each its own HMM
 above, and weighs them by their evidence (Bayesian model averaging)::
 
     P(M | Z_1..t) ~ P(M) prod_t sum_a p_t^-(a | M) exp(lr_M(a))      p_t(a) = sum_M P(M | Z_1..t) p_t(a | M)
@@ -149,7 +150,7 @@ class DirectionTracker:
     def __init__(self, model: BinauralSensorModel, config: TrackerConfig | None = None) -> None:
         self.model = model
         self.config = TrackerConfig() if config is None else config
-        self._mirror = front_back_mirror(model.azimuth)
+        self._mirror = front_back_mirror(model.azimuth, model.midline_rad)
         self.reset()
 
     def reset(self) -> None:
