@@ -28,12 +28,12 @@ from bvm.audition.gcc import gcc_phat
 
 #: The cameras' half field of view: labelled blocks come from within this of straight ahead, degrees.
 LABEL_FOV_DEG = 30.0
-#: Labelled blocks (0.5 s each) the adaptation is fitted on; the first ``k`` of one draw.
-LABEL_COUNTS = (8, 24)
+#: Labelled blocks (0.5 s each) the adaptation is fitted on; the first ``k`` of one draw (24 alone when quick).
+LABEL_COUNTS = (24,) if b.QUICK else (8, 24)
 #: The adaptations compared: midline offset and ITD scale (the library default), offset alone.
 ADAPTATIONS = {"offset + ITD scale": AdaptationConfig(), "offset only": AdaptationConfig(n_itd_scales=1)}
-#: Conditions (RT60 s, 0 = anechoic; SNR dB) of the labelled blocks and test trials.
-CONDITIONS = ((0.0, 30.0), (0.0, 10.0), (0.3, 30.0))
+#: Conditions (RT60 s, 0 = anechoic; SNR dB) of the labelled blocks and test trials (10 dB left out when quick).
+CONDITIONS = ((0.0, 30.0), (0.3, 30.0)) if b.QUICK else ((0.0, 30.0), (0.0, 10.0), (0.3, 30.0))
 
 
 def fit_woodworth_offset(itd_s: np.ndarray, azimuth_rad: np.ndarray, offsets_rad: np.ndarray,
@@ -151,8 +151,8 @@ def main() -> None:
     print(f"bvm audition adaptation benchmark{' (quick)' if b.QUICK else ''}: labels within +-{LABEL_FOV_DEG:.0f} deg, "
           f"{LABEL_COUNTS} labelled 0.5 s blocks; {ADAPTATIONS}")
     rows, fits = run()
-    print("\n| test head | RT60 s | SNR dB | adaptation, labels | midline offset deg (sd) | ITD scale (sd) | log-score gain "
-          "nats/block | peer radius cm, offset deg | peer offset, radius kept, deg | fit s |\n"
+    print("\n| test head | RT60 s | SNR dB | adaptation, labels | midline offset deg (sd) | ITD scale (sd) | "
+          "log-score gain nats/block | peer radius cm, offset deg | peer offset, radius kept, deg | fit s |\n"
           "|---|---|---|---|---|---|---|---|---|---|")
     for name, rt60, snr, k, ad, (r_k, d_k), d_o, t_fit in fits:
         print(f"| {name} | {rt60:.1f} | {snr:.0f} | {k} | {math.degrees(ad.offset_rad):+.2f} "

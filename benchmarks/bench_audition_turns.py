@@ -13,7 +13,8 @@ turns. Scored after the last block, in the world frame (head-frame MAP + pan), o
 trials and signals for both: median / p90 azimuth error, front-back %, median lateral error.
 By default the head holds still within a block (quasi-static rendering: each block heard through
 the impulse response of its pose); ``BVM_BENCH_TURN_SUBSTEPS=2`` moves it within the blocks too;
-``BVM_BENCH_ADAPT_LABELS=24`` first adapts each model to its test head on 24 labelled blocks.
+``BVM_BENCH_ADAPT_LABELS=24`` first adapts each model to its test head on 24 labelled blocks
+(and the peer's Woodworth radius and midline to the same blocks).
 In a room the room stays fixed and the head turns in it.
 
 Peer on the same blocks: GCC-PHAT + Woodworth per block (radius fitted on the pool heads, as in
@@ -35,7 +36,7 @@ from scipy.signal import fftconvolve
 
 import bench_audition as b
 import bench_audition_adapt as ba
-from bvm.audition import BinauralFrontEnd, adapt_model, fit_adaptation
+from bvm.audition import AdaptationConfig, BinauralFrontEnd, adapt_model, fit_adaptation
 from bvm.audition.gcc import gcc_phat
 from bvm.audition.rooms import binaural_room_ir, random_room
 from bvm.audition.synthesis import add_sensor_noise
@@ -117,9 +118,10 @@ def _blocks(irs: list[list[np.ndarray]], speech: np.ndarray, snr: float, rng: np
     return out
 
 
-def _wallach(laterals_rad: list[float], pans_deg: np.ndarray) -> float:
-    """World azimuth (rad) whose lateral angles under the pans fit the measured ones best."""
-    th = np.radians(PEER_GRID_DEG)[:, None] - np.radians(pans_deg)[None, :]
+def _wallach(laterals_rad: list[float], pans_deg: np.ndarray, offset_rad: float = 0.0) -> float:
+    """World azimuth (rad) whose lateral angles under the pans fit the measured ones best (the ears'
+    midline ``offset_rad`` from the head's front)."""
+    th = np.radians(PEER_GRID_DEG)[:, None] - np.radians(pans_deg)[None, :] - offset_rad
     cost = np.sum((np.arcsin(np.sin(th)) - np.asarray(laterals_rad)[None, :]) ** 2, axis=1)
     return float(np.radians(PEER_GRID_DEG[int(np.argmin(cost))]))
 
@@ -139,8 +141,10 @@ COLUMNS = (("still", "default"), ("turning", "default"), ("turning", "cues trust
 
 
 def _trial(model, irs_by_pose: dict[str, list[list[np.ndarray]]], pans_by_pose: dict[str, np.ndarray],
-           speech: np.ndarray, snr: float, seed: int, radius: float) -> dict[tuple[str, str], float]:
-    """World-frame estimates after the last block, per (pose, tracker); the peer's per pose."""
+           speech: np.ndarray, snr: float, seed: int, radius: float, offset_rad: float = 0.0
+           ) -> dict[tuple[str, str], float]:
+    """World-frame estimates after the last block, per (pose, tracker); the peer's per pose (Woodworth's
+    ``radius`` (m) and midline ``offset_rad``)."""
     out = {}
     for pose, pans in pans_by_pose.items():
         fe = BinauralFrontEnd(model.config)
@@ -156,7 +160,7 @@ def _trial(model, irs_by_pose: dict[str, list[list[np.ndarray]]], pans_by_pose: 
             lat.append(b.woodworth_lateral(gcc_phat(x, b.FS, b.GCC_MAX_LAG_S), radius))
         for k, th in theta.items():
             out[(pose, k)] = th + math.radians(prev)
-        out[(pose, "peer")] = _wallach(lat, pans)
+        out[(pose, "peer")] = _wallach(lat, pans, offset_rad)
     return out
 
 
@@ -186,14 +190,18 @@ def main() -> None:
         for rt60, snr in CONDITIONS:
             est: dict[tuple[str, str], list[float]] = {}
             true = []
-            used = model
-            if ADAPT_LABELS:
+            used, peer = model, (radius, 0.0)
+            if ADAPT_LABELS:  # the model and the peer adapted on the same labelled blocks
                 lab = ba.labelled_blocks(t, idx, ba_tests, rt60, snr, BinauralFrontEnd(model.config),
                                          np.random.default_rng(21), ADAPT_LABELS)
-                fit = fit_adaptation(model, [c for _, c, _ in lab], [t.azimuth[i] for i, _, _ in lab])
+                az = np.array([t.azimuth[i] for i, _, _ in lab])
+                fit = fit_adaptation(model, [c for _, c, _ in lab], az)
                 used = adapt_model(model, offset_rad=fit.offset_rad, itd_scale=fit.itd_scale)
+                itd = np.array([gcc_phat(x, b.FS, b.GCC_MAX_LAG_S) for _, _, x in lab])
+                peer = ba.fit_woodworth_offset(itd, az, AdaptationConfig().offsets_rad())
                 print(f"  (adapted on {ADAPT_LABELS} labels: midline {math.degrees(fit.offset_rad):+.2f} deg, "
-                      f"ITD scale {fit.itd_scale:.3f})", flush=True)
+                      f"ITD scale {fit.itd_scale:.3f}; peer radius {100 * peer[0]:.2f} cm, midline "
+                      f"{math.degrees(peer[1]):+.2f} deg)", flush=True)
             for i in idx:
                 world = float(t.azimuth[i])
                 start = int(rng.integers(0, speech.size - (N_BLOCKS + 1) * int(b.BLOCK_S * b.FS)))
@@ -201,7 +209,7 @@ def main() -> None:
                 seed = int(rng.integers(2 ** 32))  # both poses hear the same room, speech and noise draws
                 by_block = [irs[k * SUBSTEPS: (k + 1) * SUBSTEPS] for k in range(N_BLOCKS)]
                 got = _trial(used, {"still": [[irs[0]]] * N_BLOCKS, "turning": by_block}, pans,
-                             speech[start:], snr, seed, radius)
+                             speech[start:], snr, seed, *peer)
                 for k, v in got.items():
                     est.setdefault(k, []).append(v)
                 true.append(world)

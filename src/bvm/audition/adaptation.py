@@ -188,21 +188,40 @@ def _check_labels(model: BinauralSensorModel, cues: Sequence[BinauralCues], azim
     return [cues[i] for i in keep], az[keep], rows
 
 
-def _label_log_scores(model: BinauralSensorModel, cues: list[BinauralCues], az: NDArray[np.float64],
-                      rows: NDArray[np.intp], offsets: NDArray[np.float64], label_sd_rad: float,
-                      outlier_probability: float) -> NDArray[np.float64]:
+#: The label kernel is truncated at this many of its sds (the mass beyond, 6e-5, is left out).
+_KERNEL_SDS = 4.0
+
+
+def _label_kernels(model: BinauralSensorModel, az: NDArray[np.float64], offsets: NDArray[np.float64],
+                   label_sd_rad: float) -> list[tuple[NDArray[np.intp], NDArray[np.float64]]]:
+    """Per block: the table azimuths ``j`` ``(n_offsets, K)`` within :data:`_KERNEL_SDS` label sds of
+    ``label - delta`` and their log weights ``log w_j`` (a wrapped normal, normalised over them)."""
+    n = model.azimuth.size
+    step = 2.0 * math.pi / n
+    half = max(1, int(math.ceil(_KERNEL_SDS * label_sd_rad / step)))
+    out = []
+    for a in az:
+        centre = a - offsets  # label - delta, per offset
+        j0 = np.rint((centre + math.pi) / step).astype(np.intp)
+        j = np.mod(j0[:, None] + np.arange(-half, half + 1)[None, :], n)
+        # a_j - (label - delta), wrapped to [-pi, pi)
+        d = (model.azimuth[j] - centre[:, None] + math.pi) % (2.0 * math.pi) - math.pi
+        log_w = -0.5 * (d / label_sd_rad) ** 2
+        out.append((j, log_w - logsumexp(log_w, axis=1, keepdims=True)))
+    return out
+
+
+def _label_log_scores(model: BinauralSensorModel, cues: list[BinauralCues], rows: NDArray[np.intp],
+                      kernels: list[tuple[NDArray[np.intp], NDArray[np.float64]]], outlier_probability: float
+                      ) -> NDArray[np.float64]:
     """``log P(Z_b | label_b; delta) - log B(Z_b)`` ``(n_offsets, n_blocks)`` for the (scaled) ``model``."""
-    out = np.empty((offsets.size, len(cues)))
+    out = np.empty((kernels[0][0].shape[0], len(cues)))
     n_dist = model.distance_m.size
-    for b, c in enumerate(cues):
+    for b, (c, (j, log_w)) in enumerate(zip(cues, kernels)):
         lr = model.log_ratio_table(c)[rows[b]]  # (n_az, n_dist)
         lr_dir = logsumexp(lr, axis=1) - math.log(n_dist)  # distance uniform
-        # w_j: a wrapped normal at a_j - (label - delta), normalised over the table azimuths
-        d = (az[b] - offsets[:, None] - model.azimuth[None, :] + math.pi) % (2.0 * math.pi) - math.pi
-        log_w = -0.5 * (d / label_sd_rad) ** 2
-        log_w -= logsumexp(log_w, axis=1, keepdims=True)
         # log[(1 - eps) sum_j w_j exp(lr_j) + eps]
-        out[:, b] = np.logaddexp(math.log1p(-outlier_probability) + logsumexp(lr_dir[None, :] + log_w, axis=1),
+        out[:, b] = np.logaddexp(math.log1p(-outlier_probability) + logsumexp(lr_dir[j] + log_w, axis=1),
                                  math.log(outlier_probability))
     return out
 
@@ -231,18 +250,20 @@ def fit_adaptation(model: BinauralSensorModel, cues: Sequence[BinauralCues], azi
     label_sd, eps = math.radians(config.label_sd_deg), config.outlier_probability
     sd_off = math.radians(config.offset_prior_sd_deg)
     # log posterior on the grid (n_scales, n_offsets): summed label scores + log priors
+    kernels = _label_kernels(model, az, offsets, label_sd)
     post = np.empty((scales.size, offsets.size))
     for i, s in enumerate(scales):
         scaled = model if s == 1.0 else adapt_model(model, offset_rad=0.0, itd_scale=float(s))
-        post[i] = _label_log_scores(scaled, cues, az, rows, offsets, label_sd, eps).sum(axis=1)
+        post[i] = _label_log_scores(scaled, cues, rows, kernels, eps).sum(axis=1)
     post += -0.5 * (offsets[None, :] / sd_off) ** 2 - 0.5 * (np.log(scales)[:, None] / config.itd_scale_prior_sd) ** 2
     i, j = np.unravel_index(int(np.argmax(post)), post.shape)
     w = np.exp(post - logsumexp(post))
     p_off, p_s = w.sum(axis=0), w.sum(axis=1)
     mean_off, mean_s = float(p_off @ offsets), float(p_s @ scales)
-    base = _label_log_scores(model, cues, az, rows, np.zeros(1), label_sd, eps)[0]
+    at_zero = _label_kernels(model, az, np.zeros(1), label_sd)
+    base = _label_log_scores(model, cues, rows, at_zero, eps)[0]
     best_model = adapt_model(model, offset_rad=float(offsets[j]), itd_scale=float(scales[i]))
-    best = _label_log_scores(best_model, cues, az, rows, np.zeros(1), label_sd, eps)[0]
+    best = _label_log_scores(best_model, cues, rows, at_zero, eps)[0]
     return HeadAdaptation(offset_rad=float(offsets[j]), itd_scale=float(scales[i]),
                           offset_sd_rad=float(np.sqrt(p_off @ (offsets - mean_off) ** 2)),
                           itd_scale_sd=float(np.sqrt(p_s @ (scales - mean_s) ** 2)),

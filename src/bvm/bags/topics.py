@@ -95,7 +95,7 @@ class AudioTopics:
     ``left_channel``/``right_channel``: which interleaved channels are the ears. ``full_scale_pa``:
     the pressure (Pa) of sample value 1.0 (integer formats are scaled to +-1 first). ``model``:
     ``"sim"`` (the simulated head's shipped binaural model) or the path of a ``bvm calibrate-audio``
-    file. ``block_s``: the window handed to the binaural front end at each step.
+    or ``bvm adapt-audio`` file. ``block_s``: the window handed to the binaural front end at each step.
     ``detection_level_dbfs``: the front end's sound-detection threshold (dB re 1 Pa).
     """
 

@@ -78,7 +78,8 @@ def run(args: argparse.Namespace) -> int:
             x, fs = load_binaural(wav)
             n = int(round(args.block_s * fs))
             if x.shape[1] < n:
-                raise ValueError(f"{wav} is shorter than one block ({x.shape[1] / fs:.2f} s < --block-s {args.block_s})")
+                raise ValueError(f"{wav} is shorter than one block "
+                                 f"({x.shape[1] / fs:.2f} s < --block-s {args.block_s})")
             fe.reset()  # each recording its own noise floor
             for k in range(x.shape[1] // n):
                 cues.append(fe.process(x[:, k * n: (k + 1) * n], fs))
