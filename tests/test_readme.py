@@ -36,6 +36,9 @@ def test_the_readme_tour_runs_as_written_and_its_results_make_sense():
         assert abs(math.degrees(ns["where"].theta) + 41.0) <= 5.0
     if "tracker" in ns:  # one block through the direction tracker: the same talker
         assert abs(math.degrees(ns["theta"]) + 41.0) <= 5.0
+    if "mine" in ns:  # the model adapted to the head it was calibrated on: close to itself
+        assert abs(math.degrees(ns["fit"].offset_rad)) <= 2.0 and abs(ns["fit"].itd_scale - 1.0) <= 0.1
+        assert abs(math.degrees(ns["mine"].localise(ns["cues"])[0]) + 41.0) <= 5.0
     if "L_vis" in ns:  # the stereo pair carves free space in front of the surfaces it sees
         L_vis = ns["L_vis"]
         assert L_vis.shape == (2, *m.spec.shape) and np.any(L_vis[0] > L_vis[1])
