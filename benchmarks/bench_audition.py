@@ -249,6 +249,31 @@ def _noise_floor_dbfs(x: np.ndarray, snr: float) -> float:
     return 10.0 * math.log10(float(np.mean(x * x)) / (1.0 + 10.0 ** (snr / 10.0)))
 
 
+def heard_block(t: HRIRSet, i: int, trial: int, tests: list[np.ndarray], rt60: float, snr: float,
+                fe: BinauralFrontEnd, rng: np.random.Generator) -> tuple:
+    """One trial's 0.5 s block (plus the front end's warm-up) of test sound ``trial`` (cycling) from
+    direction ``i`` of ``t`` in the condition: its cues (the noise floor known) and ear signals."""
+    n = int(round((BLOCK_S + fe.config.warmup_s) * FS))
+    sig = tests[trial % len(tests)]
+    st = int(rng.integers(0, sig.size - n))
+    x = _render(t, int(i), sig[st: st + n], rt60, snr, rng)
+    return fe.aggregate(fe.frames(x, FS), noise_floor_dbfs=_noise_floor_dbfs(x, snr)), x
+
+
+def score_trial(err: list, lat: list, fb: list, est: float, true: float) -> None:
+    """Append one trial's azimuth error, lateral error (deg) and front-back confusion (none within
+    :data:`LATERAL_BAND_DEG` of +-90 deg); no estimate counts as 180 and 90 deg."""
+    if not np.isfinite(est):
+        err.append(180.0)
+        lat.append(90.0)
+        return
+    err.append(_err_deg(est, true))
+    lat.append(_lateral_err_deg(est, true))
+    c = _front_back(est, true)
+    if c is not None:
+        fb.append(c)
+
+
 def _sounds(names: tuple[str, ...]) -> list[np.ndarray]:
     out = []
     for f in names:
@@ -320,28 +345,15 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
         peers = {"GCC-PHAT+Woodworth": lambda x: woodworth_lateral(gcc_phat(x, FS, GCC_MAX_LAG_S), radius),
                  "pra SRP-PHAT": PraPeer("SRP", FS).azimuth, "pra NormMUSIC": PraPeer("NormMUSIC", FS).azimuth}
         fe = BinauralFrontEnd(fe_cfg)
-        n = int(round((BLOCK_S + cfg.warmup_s) * FS))
         for rt60, snr in CONDITIONS:
             res: dict[str, tuple[list, list, list]] = {k: ([], [], []) for k in ["bvm (ours)", *peers]}
             for trial, i in enumerate(idx):
-                sig = tests[trial % len(tests)]
-                st = int(rng.integers(0, sig.size - n))
-                x = _render(t, int(i), sig[st: st + n], rt60, snr, rng)
-                cues = fe.aggregate(fe.frames(x, FS), noise_floor_dbfs=_noise_floor_dbfs(x, snr))
+                cues, x = heard_block(t, int(i), trial, tests, rt60, snr, fe, rng)
                 est = {"bvm (ours)": model.localise(cues)[0]}
                 est.update({k: f(x) for k, f in peers.items()})
                 true = float(t.azimuth[i])
                 for k, e in est.items():
-                    err, lat, fb = res[k]
-                    if not np.isfinite(e):
-                        err.append(180.0)
-                        lat.append(90.0)
-                        continue
-                    err.append(_err_deg(e, true))
-                    lat.append(_lateral_err_deg(e, true))
-                    c = _front_back(e, true)
-                    if c is not None:
-                        fb.append(c)
+                    score_trial(*res[k], e, true)
             for k, (err, lat, fb) in res.items():
                 rows.append((test_name, rt60, snr, k, float(np.median(err)), float(np.percentile(err, 90)),
                              100.0 * float(np.mean(fb)), float(np.median(lat)), len(err)))
@@ -426,13 +438,9 @@ def _own_test(model, head: HRIRSet) -> tuple[float, float, float, int]:
     tests = _sounds(TEST_SOUNDS)
     rng = np.random.default_rng(12)
     fe = BinauralFrontEnd(cfg)
-    n = int(round((BLOCK_S + cfg.warmup_s) * FS))
     err, fb = [], []
     for trial, i in enumerate(idx):
-        sig = tests[trial % len(tests)]
-        st = int(rng.integers(0, sig.size - n))
-        x = _render(t, int(i), sig[st: st + n], 0.0, 30.0, rng)
-        e = model.localise(fe.aggregate(fe.frames(x, FS), noise_floor_dbfs=_noise_floor_dbfs(x, 30.0)))[0]
+        e = model.localise(heard_block(t, int(i), trial, tests, 0.0, 30.0, fe, rng)[0])[0]
         err.append(_err_deg(e, float(t.azimuth[i])) if np.isfinite(e) else 180.0)
         c = _front_back(e, float(t.azimuth[i])) if np.isfinite(e) else True
         if c is not None:

@@ -59,21 +59,11 @@ def _label_sites(t, idx: np.ndarray) -> np.ndarray:
     return other if other.size else front
 
 
-def heard_block(t, i: int, trial: int, tests: list[np.ndarray], rt60: float, snr: float, fe: BinauralFrontEnd,
-                rng: np.random.Generator) -> tuple:
-    """One 0.5 s block of the test talker from direction ``i`` of ``t`` in the condition: its cues and ear signals."""
-    n = int(round((b.BLOCK_S + fe.config.warmup_s) * b.FS))
-    sig = tests[trial % len(tests)]
-    st = int(rng.integers(0, sig.size - n))
-    x = b._render(t, int(i), sig[st: st + n], rt60, snr, rng)
-    return fe.aggregate(fe.frames(x, b.FS), noise_floor_dbfs=b._noise_floor_dbfs(x, snr)), x
-
-
 def labelled_blocks(t, idx: np.ndarray, tests: list[np.ndarray], rt60: float, snr: float, fe: BinauralFrontEnd,
                     rng: np.random.Generator, k: int = max(LABEL_COUNTS)) -> list[tuple]:
     """``k`` labelled blocks ``(direction index, cues, ear signals)`` from the cameras' field of view
     (:data:`LABEL_FOV_DEG`), at directions other than the test directions ``idx`` where the set has any."""
-    return [(i, *heard_block(t, i, j, tests, rt60, snr, fe, rng))
+    return [(i, *b.heard_block(t, i, j, tests, rt60, snr, fe, rng))
             for j, i in enumerate(rng.choice(_label_sites(t, idx), size=k))]
 
 
@@ -116,23 +106,14 @@ def run() -> tuple[list[tuple], list[tuple]]:
                       f"{math.degrees(off[1]):+.2f} deg); fit {t_fit:.1f} s", flush=True)
             res = {v: ([], [], [], [], []) for v in variants}
             for trial, i in enumerate(idx):
-                cues, x = heard_block(t, int(i), trial, tests, rt60, snr, fe, rng)
+                cues, x = b.heard_block(t, int(i), trial, tests, rt60, snr, fe, rng)
                 tau = gcc_phat(x, b.FS, b.GCC_MAX_LAG_S)
                 true = float(t.azimuth[i])
                 for v, (m, (r_p, d_p), (r_o, d_o)) in variants.items():
                     err, lat, fb, peer, peer_o = res[v]
-                    e = m.localise(cues)[0]
                     peer.append(b._lateral_err_deg(d_p + b.woodworth_lateral(tau, r_p), true))
                     peer_o.append(b._lateral_err_deg(d_o + b.woodworth_lateral(tau, r_o), true))
-                    if not np.isfinite(e):
-                        err.append(180.0)
-                        lat.append(90.0)
-                        continue
-                    err.append(b._err_deg(e, true))
-                    lat.append(b._lateral_err_deg(e, true))
-                    c = b._front_back(e, true)
-                    if c is not None:
-                        fb.append(c)
+                    b.score_trial(err, lat, fb, m.localise(cues)[0], true)
             for v, (err, lat, fb, peer, peer_o) in res.items():
                 rows.append((name, rt60, snr, v, float(np.median(err)), float(np.percentile(err, 90)),
                              100.0 * float(np.mean(fb)), float(np.median(lat)), float(np.median(peer)),

@@ -168,14 +168,15 @@ def main() -> None:
     t0 = time.perf_counter()
     samples = b.calibration_samples()
     heads = b._heads()
-    speech = np.concatenate(b._sounds(b.TEST_SOUNDS)[:3])
+    tests = b._sounds(b.TEST_SOUNDS)
+    speech = np.concatenate(tests[:3])
     cal_speech = b._sounds(b.CAL_SOUNDS)
-    ba_tests = b._sounds(b.TEST_SOUNDS)
     poses = (PAN_STEP_DEG / SUBSTEPS) * np.arange(N_BLOCKS * SUBSTEPS)  # every pose, in hearing order
     pans = {"still": np.zeros(N_BLOCKS), "turning": poses.reshape(N_BLOCKS, SUBSTEPS).mean(axis=1)}
+    models = f"adapted on {ADAPT_LABELS} labels" if ADAPT_LABELS else "as calibrated"
     print(f"{N_BLOCKS} blocks of {b.BLOCK_S} s, pan step {PAN_STEP_DEG:g} deg per block, {SUBSTEPS} pose(s) per "
-          f"block; models {'adapted on %d labels' % ADAPT_LABELS if ADAPT_LABELS else 'as calibrated'}; cells: median / p90 azimuth error (deg) / front-back % / lateral (deg), after the last "
-          "block, world frame")
+          f"block; models {models}; cells: median / p90 azimuth error (deg) / front-back % / lateral (deg), "
+          "after the last block, world frame")
     print("| test head | RT60 s | SNR dB | trials | still, tracked | **turning, tracked** | turning, tracked, "
           "cues trusted | turning, GCC-PHAT+Woodworth+Wallach | still, peer lateral |")
     print("|---|---|---|---|---|---|---|---|---|")
@@ -192,7 +193,7 @@ def main() -> None:
             true = []
             used, peer = model, (radius, 0.0)
             if ADAPT_LABELS:  # the model and the peer adapted on the same labelled blocks
-                lab = ba.labelled_blocks(t, idx, ba_tests, rt60, snr, BinauralFrontEnd(model.config),
+                lab = ba.labelled_blocks(t, idx, tests, rt60, snr, BinauralFrontEnd(model.config),
                                          np.random.default_rng(21), ADAPT_LABELS)
                 az = np.array([t.azimuth[i] for i, _, _ in lab])
                 fit = fit_adaptation(model, [c for _, c, _ in lab], az)

@@ -31,13 +31,18 @@ SPHERE_TAPS_S = 0.008
 _DISTANCE_TOL_M = 1e-6
 
 
+def _pcm_to_float(data: NDArray) -> NDArray[np.float64]:
+    """WAV samples as float64; integer PCM scaled to [-1, 1)."""
+    x = np.asarray(data)
+    if np.issubdtype(x.dtype, np.integer):
+        return x.astype(np.float64) / float(np.iinfo(x.dtype).max + 1)
+    return x.astype(np.float64)
+
+
 def load_sound(path: str | Path) -> tuple[NDArray[np.float64], float]:
     """Read a WAV file as a float64 mono signal in [-1, 1] and its rate in Hz (channels averaged)."""
     fs, data = wavfile.read(str(path))
-    x = np.asarray(data)
-    if np.issubdtype(x.dtype, np.integer):
-        x = x.astype(np.float64) / float(np.iinfo(x.dtype).max + 1)
-    x = x.astype(np.float64)
+    x = _pcm_to_float(data)
     if x.ndim == 2:
         x = x.mean(axis=1)
     return x, float(fs)
@@ -60,9 +65,7 @@ def load_binaural(path: str | Path) -> tuple[NDArray[np.float64], float]:
                          f"{1 if x.ndim == 1 else x.shape[1]}")
     if x.shape[0] == 0:
         raise ValueError(f"{path} holds no samples")
-    if np.issubdtype(x.dtype, np.integer):
-        x = x.astype(np.float64) / float(np.iinfo(x.dtype).max + 1)
-    x = np.ascontiguousarray(x.astype(np.float64).T)
+    x = np.ascontiguousarray(_pcm_to_float(x).T)
     if not np.all(np.isfinite(x)):
         raise ValueError(f"{path} contains NaN or infinite samples")
     return x, float(fs)

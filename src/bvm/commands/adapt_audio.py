@@ -56,6 +56,7 @@ def _read_labels(path: Path) -> list[tuple[Path, float, float]]:
 
 def run(args: argparse.Namespace) -> int:
     import numpy as np
+    from tqdm import tqdm
 
     from bvm.audition import AdaptationConfig, BinauralFrontEnd, BinauralSensorModel, adapt_model, fit_adaptation
     from bvm.audition.synthesis import load_binaural
@@ -71,8 +72,6 @@ def run(args: argparse.Namespace) -> int:
     rows = _read_labels(args.labels)
     fe = BinauralFrontEnd(model.config)
     cues, az, el = [], [], []
-    from tqdm import tqdm
-
     with tqdm(total=len(rows), desc="recordings", unit="file", disable=args.no_progress) as bar:
         for wav, a, e in rows:
             x, fs = load_binaural(wav)
