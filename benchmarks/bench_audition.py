@@ -64,6 +64,7 @@ from bvm.datasets import data_path
 from bvm.grid import GridSpec
 from bvm.hrtf import HRIRSet, SphereHead, load_mit_kemar, load_sofa, load_ssr_wav
 from bvm.hrtf.augment import resample_set, sphere_set
+from bvm.sim.ears import FABIAN_DISTANCE_M
 
 QUICK = os.environ.get("BVM_BENCH_QUICK") == "1"
 #: Optional comma-separated test heads (folds) to run, e.g. ``BVM_BENCH_HEADS="QU KEMAR,MIT KEMAR"``
@@ -208,8 +209,7 @@ def _heads() -> dict[str, HRIRSet | SphereHead]:
 #: designed ("blind"): each is tested with the model calibrated on all the heads of :func:`_heads`.
 #: FABIAN (TU Berlin head-and-torso simulator, horizontal ring every 1 deg, from the SoundScape
 #: Renderer's Debian package; data/SOURCES.md) was added after every design choice and run once.
-#: The format stores no distance; 2 m is a placeholder (only directions are used).
-FABIAN_DISTANCE_M = 2.0
+#: The format stores no distance: ``FABIAN_DISTANCE_M`` is the simulator's placeholder (only directions are used).
 
 
 def blind_heads() -> dict[str, HRIRSet]:

@@ -150,6 +150,28 @@ def test_fit_recovers_a_known_midline_and_itd_scale():
     assert abs(math.degrees(fit0.offset_rad)) <= 1.0 and abs(fit0.itd_scale - 1.0) <= 0.04, fit0
 
 
+def fabian_blocks(model: BinauralSensorModel, degrees, *, block_s: float, rng: np.random.Generator
+                  ) -> tuple[list[BinauralCues], list[float]]:
+    """One block of a talker (random segments of its active speech) through FABIAN's HRIR nearest
+    each of ``degrees`` at 30 dB, processed with ``model``'s front end; with the HRIRs' azimuths (rad)."""
+    fs = model.config.fs_hz
+    fab = resample_set(load_ssr_wav(data_path("hrtf", "fabian", "hrirs_fabian_min_phase_eq.wav"), distance_m=2.0),
+                       fs)
+    sound, fs_s = load_sound(data_path("sounds", "cmu_arctic_us_aew_a0001.wav"))
+    sig = active_span(resample_to(sound, fs_s, fs), fs, 4.0)
+    n = int(block_s * fs)
+    fe = BinauralFrontEnd(model.config)
+    cues, az = [], []
+    for deg in degrees:
+        i = fab.nearest_index(math.radians(deg), 0.0)
+        st = int(rng.integers(0, sig.size - n))
+        fe.reset()
+        cues.append(fe.process(add_sensor_noise(fftconvolve(sig[None, st: st + n], fab.ir[i], axes=-1)[:, :n], 30.0,
+                                                rng), fs))
+        az.append(float(fab.azimuth[i]))
+    return cues, az
+
+
 def test_fit_finds_a_measured_heads_turned_midline():
     """FABIAN's measured ITDs cross zero 3 deg to the right of its labelled front (data/SOURCES.md;
     the reference here: a line through the GCC-PHAT ITDs of its responses to noise within +-20 deg).
@@ -168,18 +190,7 @@ def test_fit_finds_a_measured_heads_turned_midline():
     crossing_deg = -icpt / slope
     assert -4.5 < crossing_deg < -1.5  # the data as documented
 
-    sound, fs_s = load_sound(data_path("sounds", "cmu_arctic_us_aew_a0001.wav"))
-    sig = active_span(resample_to(sound, fs_s, fs), fs, 4.0)
-    n = int(0.3 * fs)
-    fe = BinauralFrontEnd(model.config)
-    cues, az = [], []
-    for deg in (-29, -23, -17, -11, -7, -3, 1, 5, 9, 13, 21, 27):
-        i = fab.nearest_index(math.radians(deg), 0.0)
-        st = int(rng.integers(0, sig.size - n))
-        fe.reset()
-        cues.append(fe.process(add_sensor_noise(fftconvolve(sig[None, st: st + n], fab.ir[i], axes=-1)[:, :n], 30.0,
-                                                rng), fs))
-        az.append(float(fab.azimuth[i]))
+    cues, az = fabian_blocks(model, (-29, -23, -17, -11, -7, -3, 1, 5, 9, 13, 21, 27), block_s=0.3, rng=rng)
     fit = fit_adaptation(model, cues, az)
     assert abs(math.degrees(fit.offset_rad) - crossing_deg) <= 1.5, (fit, crossing_deg)
     turned = fit_adaptation(model, cues, np.asarray(az) + math.radians(5.5))

@@ -303,3 +303,20 @@ def test_commands_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str])
                                   BVM.load(tmp_path / "live" / "map.h5").state)
     assert main(["export", str(tmp_path / "rep" / "map.h5"), "--format", "pcd"]) == 0
     assert (tmp_path / "rep" / "map.pcd").is_file()
+
+
+def test_replay_can_let_vision_teach_audition(recorded: dict, tmp_path: Path) -> None:
+    """``ReplayConfig(crossmodal=...)`` runs the audition adapter on a bag (bvm.loop.crossmodal): the
+    detected blocks are considered, and its summary is in metrics.json; it needs both senses."""
+    from bvm.loop import CrossModalConfig
+
+    rep = replay_bag(recorded["bag"], recorded["topics"], tmp_path / "rep",
+                     config=ReplayConfig(crossmodal=CrossModalConfig()), figures=False)
+    a = rep.metrics["audition_adaptation"]
+    assert 0 < a["n_blocks"] <= sum(dict(d.n_readings)["audition"] for d in rep.diagnostics)
+    assert a["n_labelled"] == sum(d.audio_labels for d in rep.diagnostics)
+    saved = json.loads((tmp_path / "rep" / "metrics.json").read_text())
+    assert saved["audition_adaptation"] == a
+    with pytest.raises(ValueError, match="needs both vision and audition"):
+        replay_bag(recorded["bag"], recorded["topics"], tmp_path / "rep2",
+                   config=ReplayConfig(modality="audio", crossmodal=CrossModalConfig()), figures=False)

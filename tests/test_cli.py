@@ -22,6 +22,8 @@ def test_grid_command_prints_the_cell_count_comparison(capsys):
         (["run", "{tmp}/bad.toml", "--out", "{tmp}/d"], "not valid TOML"),
         (["run", "single_speaker", "--out", "{tmp}/full"], "--overwrite"),
         (["grid", "--rho-min", "3", "--rho-max", "2"], "must exceed rho_min"),
+        (["run", "single_speaker", "--modality", "audio", "--adapt-audio", "--out", "{tmp}/e"], "needs modality 'fused'"),
+        (["run", "single_speaker", "--ears", "kemar", "--out", "{tmp}/f"], "invalid choice: 'kemar'"),
     ],
 )
 def test_bad_input_is_one_clear_error(argv, message, tmp_path, capsys):

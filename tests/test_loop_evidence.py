@@ -292,13 +292,13 @@ def test_the_steps_gain_and_entropy_include_the_revision() -> None:
 
 
 def test_the_columns_a_frame_informs_match_a_loop() -> None:
-    from bvm.loop.evidence import _findings
+    from bvm.loop.evidence import frame_findings
 
     rng = np.random.default_rng(4)
     lik = _random_likelihood(rng, (4, 6, 5))
     lik[:, :, 1:3, :] = 1.0  # unseen columns: every pair equal
     lik[0, 2, 2, 3], lik[1, 2, 2, 3] = 0.5, 0.7  # one informative cell makes its column informed
-    found, informed = _findings(lik, RANGED_MIN_RATIO)
+    found, informed = frame_findings(lik, min_ratio=RANGED_MIN_RATIO)
     expected = np.array([[any(lik[1, i, j, k] != lik[0, i, j, k] for i in range(4)) for k in range(5)]
                          for j in range(6)])
     np.testing.assert_array_equal(informed, expected)

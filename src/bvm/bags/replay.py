@@ -59,6 +59,7 @@ from bvm.experiment.runner import _write_diagnostics, prepare_output_dir
 from bvm.exploration import ExplorationConfig
 from bvm.filter import FilterConfig
 from bvm.grid import GridSpec
+from bvm.loop.crossmodal import CrossModalAdapter, CrossModalConfig
 from bvm.loop import LoopConfig, PerceptionLoop, StepDiagnostics, VestibularEgomotion
 from bvm.map import BVM
 from bvm.persistence import atomic_file, write_text_atomic
@@ -94,6 +95,10 @@ class ReplayConfig:
         Times of the map snapshots (Fig. 11 panels).
     map_bag_rate_hz : float
         PointCloud2 messages per second in the map bag.
+    crossmodal : CrossModalConfig or None
+        Vision labels the blocks of the talker it ranges and the loop refits the binaural model to
+        the robot's head (:mod:`bvm.loop.crossmodal`; needs vision and audition); None: the
+        recording's setting (a bvm run recorded with it), else off.
     """
 
     modality: str | None = None
@@ -103,6 +108,7 @@ class ReplayConfig:
     gaze_lookahead_s: float = 1.0
     snapshot_times_s: tuple[float, ...] = ExperimentConfig().snapshot_times_s
     map_bag_rate_hz: float = 1.0
+    crossmodal: CrossModalConfig | None = None
 
     def __post_init__(self) -> None:
         if self.modality is not None and self.modality not in MODALITY_SETS:
@@ -116,6 +122,8 @@ class ReplayConfig:
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
         object.__setattr__(self, "snapshot_times_s", tuple(float(t) for t in self.snapshot_times_s))
+        if self.crossmodal is not None and not isinstance(self.crossmodal, CrossModalConfig):
+            raise TypeError(f"crossmodal must be a CrossModalConfig or None, got {type(self.crossmodal).__name__}")
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
@@ -222,9 +230,18 @@ def _build(streams: BagStreams, topics: TopicsConfig, cfg: ReplayConfig, modalit
                                         imu_on_head=topics.imu.on_head)
         inertial_src = ReplayInertialSource(streams.imu, joints, clock)
         configs["vestibular"] = vest_cfg.to_dict()
+    crossmodal = cfg.crossmodal if cfg.crossmodal is not None else exp.crossmodal
+    adapter = None
+    if crossmodal is not None:
+        if set(modalities) != {"vision", "audition"}:
+            raise ValueError(f"crossmodal (vision labelling audition) needs both vision and audition, "
+                             f"the replay has {list(modalities)}")
+        adapter = CrossModalAdapter(aud_model, spec, config=crossmodal)
+        configs["crossmodal"] = crossmodal.to_dict()
     loop = PerceptionLoop(spec, config=loop_cfg, map=BVM(spec, config=filt), vision=vision_src, audition=audio_src,
                           inertial=inertial_src, vision_model=vis_model, audition_model=aud_model,
-                          egomotion=egomotion, head=head, clock=clock, exploration=exploration)
+                          egomotion=egomotion, head=head, clock=clock, exploration=exploration,
+                          audition_adapter=adapter)
     if cfg.duration_s is not None:
         n_steps = int(round(cfg.duration_s * rate))
     elif rc:
@@ -336,6 +353,8 @@ def _run_and_save(out: Path, streams: BagStreams, topics: TopicsConfig, cfg: Rep
             "stereo_frames_unpaired": streams.stereo.n_unpaired if streams.stereo is not None else 0,
             "gaze": _gaze_summary(gaze, has_commands=streams.commands is not None),
         }
+        if loop.adapter is not None:
+            metrics["audition_adaptation"] = loop.adapter.summary()
         write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
         if map_bag is not None:
             _write_map_bag(map_bag, spec, clouds, diags, topics, overwrite=overwrite)

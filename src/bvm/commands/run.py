@@ -6,9 +6,11 @@ import argparse
 import math
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 
 from bvm.experiment import MODALITY_CHOICES, ExperimentConfig, run_experiment
 from bvm.experiment.config import EQUATION_SETS
+from bvm.sim.config import HRTF_CHOICES
 from bvm.sim.scenario import shipped_scenario_names
 
 NAME = "run"
@@ -82,6 +84,16 @@ def progress_bar(desc: str, total: int) -> Callable[[int, int], None]:
     return update
 
 
+def print_adaptation(metrics: dict) -> None:
+    """One line on what vision taught audition (``metrics["audition_adaptation"]``), if it ran."""
+    a = metrics.get("audition_adaptation")
+    if a is None:
+        return
+    fit = a["fits"][-1] if a["fits"] else None
+    print(f"  audio adaptation: {a['n_labelled']} blocks labelled by vision, {len(a['fits'])} fits"
+          + (f", last: midline {fit['offset_deg']:+.2f} deg, ITD scale {fit['itd_scale']:.3f}" if fit else ""))
+
+
 def config_from_args(args: argparse.Namespace, *, scenario: str, modality: str) -> ExperimentConfig:
     cfg = ExperimentConfig(
         scenario=scenario, modality=modality, duration_s=args.duration, seed=args.seed, rate_hz=args.rate_hz,
@@ -99,13 +111,24 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", help=f"a shipped scenario name ({names}) or a .toml path")
     p.add_argument("--modality", choices=MODALITY_CHOICES, default="fused", help="which senses feed the map")
     add_experiment_arguments(p, duration_default=30.0)
+    p.add_argument("--ears", choices=HRTF_CHOICES, default=None,
+                   help="the simulated robot's head (HRIRs), replacing the scenario's sim.ears.hrtf")
+    p.add_argument("--audio-model-head", choices=HRTF_CHOICES, default=None,
+                   help="the head the binaural model was calibrated on (default: the ears' own; only "
+                        "qu_kemar_3m ships a model, others are calibrated once and cached)")
+    p.add_argument("--adapt-audio", action="store_true",
+                   help="vision labels the talker's blocks and the loop refits the binaural model to the head "
+                        "(bvm.loop.crossmodal; fused modality only)")
     p.add_argument("--record", default=None, metavar="BAG",
                    help="also write the run's sensor streams as a ROS 2 bag (run.mcap: one MCAP file; "
                         "another path: a rosbag2 folder); topics as in topics/sim_impep.toml")
 
 
 def run(args: argparse.Namespace) -> int:
-    cfg = config_from_args(args, scenario=args.scenario, modality=args.modality)
+    from bvm.loop.crossmodal import CrossModalConfig
+
+    cfg = replace(config_from_args(args, scenario=args.scenario, modality=args.modality), ears_hrtf=args.ears,
+                  audition_head=args.audio_model_head, crossmodal=CrossModalConfig() if args.adapt_audio else None)
     recorder = None
     if args.record is not None:
         from bvm.bags import SimRecorder
@@ -121,6 +144,7 @@ def run(args: argparse.Namespace) -> int:
     if recorder is not None:
         print(f"  bag: {recorder.path} ({recorder.n_messages} messages)")
     print(f"  first fixation of the speaker: {m['time_to_first_fixation_s']}")
+    print_adaptation(m)
     rate = m["timing"]["rate_including_rendering_hz"]
     print(f"  final exploration span: {m['exploration_span_final']:.3f}; "
           f"loop rate (incl. rendering, excl. compilation): {rate if rate is None else round(rate, 1)} Hz")

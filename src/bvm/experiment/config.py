@@ -19,6 +19,8 @@ from bvm.audition.config import AuditionConfig
 from bvm.filter import FilterConfig
 from bvm.grid import GridSpec
 from bvm.loop.config import LoopConfig
+from bvm.loop.crossmodal import CrossModalConfig
+from bvm.sim.config import HRTF_CHOICES
 from bvm._config_io import checked_kwargs
 
 __all__ = ["ExperimentConfig", "MODALITY_CHOICES", "MODALITY_SETS", "EQUATION_SETS", "LOOP_FIELDS_SET_BY_EXPERIMENT"]
@@ -97,6 +99,18 @@ class ExperimentConfig:
         simulated head's detection level (:func:`bvm.experiment.models.run_audition_config`).
         Options the calibration depends on recalibrate the model once, cached
         (:func:`bvm.experiment.models.run_binaural_model`).
+    ears_hrtf : str or None
+        The simulated ears' head-related impulse responses, one of ``bvm.sim.config.HRTF_CHOICES``
+        (the robot's head), replacing the scenario's ``sim.ears.hrtf``; None: the scenario's.
+    audition_head : str or None
+        The head the binaural model was calibrated on, one of ``bvm.sim.config.HRTF_CHOICES``
+        (only ``"qu_kemar_3m"`` ships a model; the others are calibrated once and cached); None:
+        the simulated ears' own head. Another head than
+        the scenario's ``sim.ears.hrtf`` is a robot whose head the model was not calibrated on.
+    crossmodal : CrossModalConfig or None
+        Vision labels the blocks of the talker it ranges and the loop refits the binaural model
+        to the head it runs on (:mod:`bvm.loop.crossmodal`; ``modality="fused"`` only); None: the
+        model stays as calibrated.
     """
 
     scenario: str = "single_speaker"
@@ -118,6 +132,9 @@ class ExperimentConfig:
     filter: FilterConfig | None = None
     loop: LoopConfig | None = None
     audition: AuditionConfig | None = None
+    ears_hrtf: str | None = None
+    audition_head: str | None = None
+    crossmodal: CrossModalConfig | None = None
 
     def __post_init__(self) -> None:
         if self.modality not in MODALITY_SETS:
@@ -158,6 +175,14 @@ class ExperimentConfig:
                                      f"(leave loop.{name} at {getattr(default, name)!r})")
         if self.audition is not None and not isinstance(self.audition, AuditionConfig):
             raise TypeError(f"audition must be an AuditionConfig or None, got {type(self.audition).__name__}")
+        for name in ("ears_hrtf", "audition_head"):
+            if getattr(self, name) is not None and getattr(self, name) not in HRTF_CHOICES:
+                raise ValueError(f"{name} must be one of {HRTF_CHOICES} or None, got {getattr(self, name)!r}")
+        if self.crossmodal is not None:
+            if not isinstance(self.crossmodal, CrossModalConfig):
+                raise TypeError(f"crossmodal must be a CrossModalConfig or None, got {type(self.crossmodal).__name__}")
+            if self.modality != "fused":
+                raise ValueError(f"crossmodal (vision labelling audition) needs modality 'fused', got {self.modality!r}")
 
     @property
     def modalities(self) -> tuple[str, ...]:
@@ -187,7 +212,7 @@ class ExperimentConfig:
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         d["grid"] = self.grid.to_dict()
-        for name in ("filter", "loop", "audition"):
+        for name in ("filter", "loop", "audition", "crossmodal"):
             sub = getattr(self, name)
             d[name] = None if sub is None else sub.to_dict()
         d["snapshot_times_s"] = list(self.snapshot_times_s)

@@ -65,9 +65,9 @@ from bvm.experiment.metrics import (
 )
 from bvm.experiment.models import front_end_config, matcher_config, run_binaural_model, vision_config
 from bvm.exploration import ExplorationConfig
-from bvm.geometry import angles_to_direction
+from bvm.geometry import angles_to_direction, direction_to_angles
 from bvm.grid import GridSpec
-from bvm.loop import PerceptionLoop, StepDiagnostics, VestibularEgomotion
+from bvm.loop import CrossModalAdapter, PerceptionLoop, StepDiagnostics, VestibularEgomotion
 from bvm.map import BVM
 from bvm.persistence import atomic_file, atomic_path, clean_stale_temps, write_text_atomic
 from bvm.sim.scenario import Scenario, default_scenario_path, load_scenario
@@ -214,7 +214,10 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes, reco
     camera = scenario.sim.camera
     if cfg.image_width_px is not None and cfg.image_height_px is not None:
         camera = camera.with_resolution(cfg.image_width_px, cfg.image_height_px)
-    sim = Simulator(scenario, seed=cfg.seed, camera=camera)
+    sim_cfg = scenario.sim
+    if cfg.ears_hrtf is not None:  # the robot's head: another than the scenario's
+        sim_cfg = replace(sim_cfg, ears=replace(sim_cfg.ears, hrtf=cfg.ears_hrtf))
+    sim = Simulator(scenario, seed=cfg.seed, config=sim_cfg, camera=camera)
     spec = cfg.grid
     bvm_map = BVM(spec, config=cfg.filter_config)
     use_vision = "vision" in cfg.modalities
@@ -229,13 +232,18 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes, reco
         vision_src = SimVisionSource(sim, matcher, rate_hz=cfg.vision_rate_hz, times=times)
         configs["matcher"] = matcher.config.to_dict()
         configs["vision"] = vis_cfg.to_dict()
-    audio_src = aud_model = None
+    audio_src = aud_model = adapter = None
     if use_audition:
-        aud_model = run_binaural_model(cfg.audition, sim.config.ears, equations=cfg.equations)
+        ears = sim.config.ears
+        model_ears = ears if cfg.audition_head is None else replace(ears, hrtf=cfg.audition_head)
+        aud_model = run_binaural_model(cfg.audition, model_ears, equations=cfg.equations)
         fe_cfg = cfg.audition if cfg.audition is not None else front_end_config(aud_model)
         audio_src = SimAudioSource(sim, BinauralFrontEnd(fe_cfg), block_s=cfg.audio_block_s, times=times)
         configs["audition"] = fe_cfg.to_dict()
         configs["audition_model"] = aud_model.provenance
+        if cfg.crossmodal is not None:
+            adapter = CrossModalAdapter(aud_model, spec, config=cfg.crossmodal)
+            configs["crossmodal"] = cfg.crossmodal.to_dict()
     inertial_src = egomotion = None
     if cfg.egomotion:
         vest = VestibularFilter()
@@ -257,7 +265,7 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes, reco
     loop = PerceptionLoop(
         spec, config=loop_cfg, map=bvm_map, vision=sources[0], audition=sources[1], inertial=sources[2],
         vision_model=vis_model, audition_model=aud_model, egomotion=egomotion, head=sources[3],
-        clock=SimClock(sim), exploration=exploration,
+        clock=SimClock(sim), exploration=exploration, audition_adapter=adapter,
     )
     return sim, loop, vision_src, audio_src, configs
 
@@ -345,6 +353,8 @@ def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: 
     total = config.n_steps
 
     booked = [0]  # steps whose ground-truth bookkeeping is complete
+    # per step: (t, head-frame azimuth of each speaker, whether it sounds), to score what was heard
+    heard_truth: list[tuple[float, list[float], list[bool]]] = []
 
     def book(d: StepDiagnostics) -> None:
         """The step's ground-truth bookkeeping; safe to repeat for a step an interrupt cut short (the
@@ -354,6 +364,9 @@ def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: 
         for name in speakers:
             if len(in_view[name]) == booked[0]:
                 in_view[name].append(in_field_of_view(truth[name][0], R, **fov))
+        if len(heard_truth) == booked[0]:
+            az = [float(direction_to_angles(R.T @ truth[n][0])[0]) for n in speakers]  # d_H = R_EH^T d_E
+            heard_truth.append((d.t, az, [bool(truth[n][1]) for n in speakers]))
         last_in_view[columns_in_view(directions, R, **fov)] = d.t
         while pending and d.t + 0.5 / config.rate_hz >= pending[0]:
             if not (snapshots and snapshots[-1].t_s == d.t):
@@ -398,13 +411,14 @@ def _run_and_save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: 
         for d in diags[booked[0]:]:  # a step whose bookkeeping an interrupt cut short
             book(d)
         return _save(config, scenario, out, sim, loop, audio_src, times, diags, snapshots, in_view, last_in_view,
-                     viewer_frames, wall, guard.signal_name if interrupted else None, figures)
+                     viewer_frames, wall, guard.signal_name if interrupted else None, figures, heard_truth)
 
 
 def _save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: Simulator, loop: PerceptionLoop,
           audio_src: SimAudioSource | None, times: FrontEndTimes, diags: tuple[StepDiagnostics, ...],
           snapshots: list[MapSnapshot], in_view: dict[str, list[bool]], last_in_view: NDArray[np.float64],
-          viewer_frames: list[ViewerFrame], wall: float, interrupted_by: str | None, figures: bool) -> ExperimentResult:
+          viewer_frames: list[ViewerFrame], wall: float, interrupted_by: str | None, figures: bool,
+          heard_truth: list[tuple[float, list[float], list[bool]]]) -> ExperimentResult:
     """Write the results folder (module docstring); every file atomically. ``last_in_view``: when
     each (theta, phi) direction was last in the camera's view, seconds."""
     if diags and (not snapshots or snapshots[-1].t_s < diags[-1].t):
@@ -426,6 +440,8 @@ def _save(config: ExperimentConfig, scenario: Scenario, out: Path, sim: Simulato
     metrics["interrupted_by"] = interrupted_by
     metrics.update(_memory_and_audition(config, scenario, loop, truth_occ, t_end - last_in_view, sources))
     metrics["audio_blocks_suppressed_during_gaze_shifts"] = audio_src.n_suppressed if audio_src else 0
+    if loop.adapter is not None:
+        metrics["audition_adaptation"] = crossmodal_scores(loop.adapter, heard_truth)
     write_text_atomic(out / "metrics.json", json.dumps(metrics, indent=2))
     res = ExperimentResult(config=config, out_dir=out, metrics=metrics, diagnostics=diags,
                            snapshots=tuple(snapshots), interrupted=interrupted_by is not None,
@@ -509,6 +525,60 @@ def _memory_and_audition(cfg: ExperimentConfig, scenario: Scenario, loop: Percep
         out["auditory_scores"] = {k: (None if math.isnan(v) else v) for k, v in aud.items()}
         out["auditory_scores"]["sources"] = names
     return out
+
+
+#: Blocks heard within this of a talker's true azimuth count as heard from it (the others: other sounds), degrees.
+HEARD_TALKER_DEG = 45.0
+#: Talkers within this of the head's front (head-frame azimuth) count as "front": about the camera's
+#: field of view, where the visual labels come from, degrees.
+FRONT_DEG = 30.0
+
+
+def _error_summary(err: list[float]) -> dict[str, Any]:
+    """Median absolute error, median (the bias) and count of signed azimuth errors, degrees."""
+    e = np.asarray(err, dtype=np.float64)
+    return {"median_abs_deg": float(np.median(np.abs(e))) if e.size else None,
+            "bias_deg": float(np.median(e)) if e.size else None, "n": int(e.size)}
+
+
+def crossmodal_scores(adapter: CrossModalAdapter, heard_truth: list[tuple[float, list[float], list[bool]]]
+                      ) -> dict[str, Any]:
+    """What the audition adapter did, scored against the simulator's ground truth (evaluation only).
+
+    Each block the adapter considered is matched to the first step at or after its time
+    (``heard_truth``: per step, its time, every talker's head-frame azimuth and whether it
+    sounds) and to the nearest sounding talker; blocks with none within :data:`HEARD_TALKER_DEG`
+    are left out (other sounds). Errors are azimuth differences (heard - true), degrees,
+    summarised by :func:`_error_summary`: the heard azimuth (through the model in use at the time)
+    before the first fit and after it, for every talker direction and for talkers within
+    :data:`FRONT_DEG` of the front; and the visual labels the adapter kept.
+    """
+    steps_t = np.array([h[0] for h in heard_truth])
+    fit_t = adapter.fits[0].t if adapter.fits else math.inf
+    heard: dict[str, dict[str, list[float]]] = {w: {"all": [], "front": []} for w in ("before", "after")}
+    label_err: list[float] = []
+    for b in adapter.blocks:
+        k = int(np.searchsorted(steps_t, b.t - 1e-9))
+        if k >= len(heard_truth):
+            continue
+        _, az, active = heard_truth[k]
+        talkers = [a for a, on in zip(az, active) if on]
+        err = [math.degrees(math.remainder(b.heard_azimuth_rad - a, 2 * math.pi)) for a in talkers]
+        if not err or min(np.abs(err)) > HEARD_TALKER_DEG:
+            continue
+        i = int(np.argmin(np.abs(err)))
+        when = heard["before" if b.t < fit_t else "after"]
+        when["all"].append(err[i])
+        if abs(math.degrees(talkers[i])) <= FRONT_DEG:
+            when["front"].append(err[i])
+        if b.kept:
+            label_err.append(math.degrees(math.remainder(b.label_azimuth_rad - talkers[i], 2 * math.pi)))
+    return {
+        **adapter.summary(),
+        "label_error": _error_summary(label_err),
+        "heard_before_first_fit": {w: _error_summary(v) for w, v in heard["before"].items()},
+        "heard_after_first_fit": {w: _error_summary(v) for w, v in heard["after"].items()},
+    }
 
 
 def _looked_at(d: StepDiagnostics) -> tuple[float, float]:

@@ -5,6 +5,7 @@ arbitration and :mod:`bvm.loop.interfaces` for what sensors, models, head and cl
 """
 
 from bvm.loop.attention import AttentionMemory, GazeDecision, arbitrate, auditory_interest
+from bvm.loop.crossmodal import CrossModalAdapter, CrossModalConfig, visual_label
 from bvm.loop.config import FUSE_MODES, GAZE_MODES, MODALITIES, LoopConfig
 from bvm.loop.diagnostics import STAGES, RunResult, StageTimings, StepDiagnostics
 from bvm.loop.egomotion import VestibularEgomotion
@@ -30,7 +31,7 @@ from bvm.loop.timing import FakeClock, MeasurementBuffer, MonotonicClock, Replay
 
 __all__ = [
     "AttentionMemory", "GazeDecision", "arbitrate", "auditory_interest",
-    "FUSE_MODES", "GAZE_MODES", "MODALITIES", "LoopConfig",
+    "FUSE_MODES", "GAZE_MODES", "MODALITIES", "LoopConfig", "CrossModalAdapter", "CrossModalConfig", "visual_label",
     "STAGES", "RunResult", "StageTimings", "StepDiagnostics",
     "AudioSource", "AuditionModel", "AuditoryInterest", "BinauralFrame", "Clock", "Egomotion", "Head",
     "HeadPose", "InertialSample", "InertialSource", "LikelihoodFrame", "SourcePosterior", "StereoFrame", "VisionModel",

@@ -86,6 +86,10 @@ class StepDiagnostics:
     retracted_cells : int
         Cells whose auditory evidence this step took back because vision ranged a surface in
         their direction (``LoopConfig.explain_away``, :mod:`bvm.loop.evidence`).
+    audio_labels : int
+        Blocks of this step that vision labelled for the audition adapter (:mod:`bvm.loop.crossmodal`).
+    audio_refit : bool
+        Whether the adapter refitted the binaural model in this step (heard through from the next).
     """
 
     step: int
@@ -104,6 +108,8 @@ class StepDiagnostics:
     target_index: tuple[int, int, int]
     timings: StageTimings
     retracted_cells: int = 0
+    audio_labels: int = 0
+    audio_refit: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)

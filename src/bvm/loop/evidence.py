@@ -73,7 +73,8 @@ from numpy.typing import NDArray
 from bvm.filter import shift_grid
 
 
-__all__ = ["RANGED_MIN_RATIO", "UNKNOWN", "FREE", "ranged_surface", "newest_finding", "AuditoryLedger"]
+__all__ = ["RANGED_MIN_RATIO", "UNKNOWN", "FREE", "ranged_surface", "frame_findings", "newest_finding",
+           "AuditoryLedger"]
 
 #: Smallest likelihood ratio P(Z|O=1) / P(Z|O=0) of a vision frame's cell that counts as a ranged
 #: surface (dimensionless; a stereo reading's measured cell is far above it, its free cells below 1).
@@ -107,10 +108,11 @@ def ranged_surface(likelihood: NDArray[np.floating], *, min_ratio: float = RANGE
     """What a ranging frame found in each column, ``(n_theta, n_phi)``: the distance index ``k*`` of the
     surface (the cell of largest ratio ``L[1] / L[0]``, if at least ``min_ratio``), :data:`FREE` where
     every cell's ratio is below 1, :data:`UNKNOWN` elsewhere (unseen, or no clear surface)."""
-    return _findings(likelihood, min_ratio)[0]
+    return frame_findings(likelihood, min_ratio=min_ratio)[0]
 
 
-def _findings(likelihood: NDArray[np.floating], min_ratio: float) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
+def frame_findings(likelihood: NDArray[np.floating], *, min_ratio: float = RANGED_MIN_RATIO
+                   ) -> tuple[NDArray[np.intp], NDArray[np.bool_]]:
     """:func:`ranged_surface` and the columns the frame informs at all (some cell's pair unequal)."""
     lik = np.ascontiguousarray(likelihood, dtype=np.float32)
     if lik.ndim != 4 or lik.shape[0] != 2:
@@ -217,7 +219,7 @@ class AuditoryLedger:
         debited by ``r`` and the directions' findings ``K`` are updated."""
         if not vision:
             return np.zeros(0, np.intp), np.zeros(0, np.float64)
-        frames = [_findings(lik, self.min_ratio) for lik in vision]
+        frames = [frame_findings(lik, min_ratio=self.min_ratio) for lik in vision]
         found = newest_finding([f for f, _ in frames])
         self.K = newest_finding([self.K, found])
         for _, informed in frames:

@@ -55,7 +55,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import Any, Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -66,7 +66,7 @@ from bvm.grid import GridSpec
 from bvm.loop.attention import AttentionMemory, arbitrate, auditory_interest
 from bvm.loop.config import LoopConfig
 from bvm.loop.diagnostics import RunResult, StageTimings, StepDiagnostics
-from bvm.loop.evidence import AuditoryLedger
+from bvm.loop.evidence import AuditoryLedger, frame_findings
 from bvm.loop.interfaces import (
     AudioSource,
     AuditionModel,
@@ -83,6 +83,9 @@ from bvm.loop.interfaces import (
     VisionSource,
 )
 from bvm.loop.timing import MeasurementBuffer, MonotonicClock
+
+if TYPE_CHECKING:
+    from bvm.loop.crossmodal import CrossModalAdapter
 
 __all__ = ["PerceptionLoop", "OccupancyMap"]
 
@@ -143,6 +146,10 @@ class PerceptionLoop:
     clock : Clock, optional
         Defaults to :class:`~bvm.loop.timing.MonotonicClock`.
     exploration : ExplorationConfig, optional
+    audition_adapter : bvm.loop.crossmodal.CrossModalAdapter, optional
+        Labels detected blocks with vision's findings and refits the binaural model to the head
+        it runs on; the loop then hears through ``audition_adapter.model`` (which replaces
+        ``audition_model``). Needs raw :class:`BinauralFrame` readings.
     """
 
     def __init__(
@@ -160,6 +167,7 @@ class PerceptionLoop:
         head: Head | None = None,
         clock: Clock | None = None,
         exploration: ExplorationConfig | None = None,
+        audition_adapter: CrossModalAdapter | None = None,
     ) -> None:
         if not isinstance(spec, GridSpec):
             raise TypeError(f"spec must be a GridSpec, got {type(spec).__name__}")
@@ -182,6 +190,13 @@ class PerceptionLoop:
         self.map = map
         self.vision, self.audition, self.inertial = vision, audition, inertial
         self.vision_model, self.audition_model = vision_model, audition_model
+        self.adapter = audition_adapter
+        self._last_frame: tuple[float, tuple[NDArray[np.intp], NDArray[np.bool_]]] | None = None
+        self._vision_t = math.nan  # time of the newest vision frame of the step
+        if audition_adapter is not None:
+            if audition_adapter.spec != spec:
+                raise ValueError(f"audition_adapter.spec {audition_adapter.spec} differs from the loop's spec {spec}")
+            self.audition_model = audition_adapter.model
         self.egomotion = egomotion
         if self.config.egomotion and inertial is not None and egomotion is None:
             raise ValueError("an inertial source needs an egomotion model (or LoopConfig(egomotion=False))")
@@ -252,6 +267,22 @@ class PerceptionLoop:
                 raise TypeError(f"{name} source returned a {type(fr).__name__}, which it cannot carry")
         return liks, interest
 
+    def _teach(self, frames: list[Any], vis_liks: list[NDArray[np.float32]], pose: HeadPose) -> int:
+        """Give the adapter this step's detected blocks with what its vision frames ranged; returns
+        the blocks it kept as labelled."""
+        assert self.adapter is not None
+        if vis_liks:  # the newest frame of the step, kept for the next steps' blocks
+            self._last_frame = (self._vision_t, frame_findings(vis_liks[-1]))
+        kept = 0
+        for fr in frames:
+            if isinstance(fr, BinauralFrame):
+                recent = (self._last_frame is not None
+                          and abs(fr.t - self._last_frame[0]) <= self.adapter.config.max_frame_age_s)
+                rec = self.adapter.observe(fr.t, fr.cues, self._last_frame[1] if recent else None,
+                                           pose.R_EH if fr.R_EH is None else fr.R_EH)
+                kept += rec is not None and rec.kept
+        return kept
+
     def _columns_within(self, theta: float, phi: float, radius_deg: float) -> NDArray[np.bool_]:
         """Columns ``(n_theta, n_phi)`` whose centre lies within ``radius_deg`` (great circle) of a direction."""
         th, ph = np.meshgrid(self.spec.theta_centers, self.spec.phi_centers, indexing="ij")
@@ -304,9 +335,17 @@ class PerceptionLoop:
         tm["rotate"] = c2 - c1
 
         vis_liks, _ = self._likelihoods("vision", vis, pose)
+        if vis:
+            self._vision_t = float(vis[-1].t)
         c3 = time.perf_counter()
         tm["vision"] = c3 - c2
+        n_labels = self._teach(aud, vis_liks, pose) if self.adapter is not None else 0
         aud_liks, interest = self._likelihoods("audition", aud, pose)
+        refit = self.adapter is not None and self.adapter.refit_due()
+        if refit:  # heard through from the next step on (bvm.loop.crossmodal)
+            assert self.adapter is not None
+            self.adapter.refit(t_k)
+            self.audition_model = self.adapter.model
         c4 = time.perf_counter()
         if self.ledger is not None:  # what vision found explains part of what is heard
             aud_liks = self.ledger.explain(aud_liks)
@@ -382,6 +421,8 @@ class PerceptionLoop:
             target_index=target.index if target is not None else (-1, -1, -1),
             timings=StageTimings(**tm),
             retracted_cells=n_retracted,
+            audio_labels=n_labels,
+            audio_refit=refit,
         )
         self.diagnostics.append(diag)
         return diag

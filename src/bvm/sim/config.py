@@ -52,7 +52,9 @@ GUPPY_PIXEL_PITCH_M = 7.4e-6
 #: Focal length of the assumed C-mount lens, metres.
 DEFAULT_LENS_FOCAL_M = 4.5e-3
 #: Head-related impulse responses the ears can use (see ``bvm.sim.ears``).
-HRTF_CHOICES = ("qu_kemar_3m", "mit_kemar", "sphere")
+#: ``"fabian"`` (TU Berlin's head-and-torso simulator, horizontal plane) has no shipped binaural
+#: model: it is the head a model calibrated on another head is tried on (``ExperimentConfig.audition_head``).
+HRTF_CHOICES = ("qu_kemar_3m", "mit_kemar", "sphere", "fabian")
 
 
 def _check_positive(obj: Any, *names: str) -> None:

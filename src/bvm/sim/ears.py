@@ -49,6 +49,8 @@ _CACHE_MAX = 4096
 _SPHERE_DIST_STEP_M = 0.05
 #: Distance of the level calibration (the ``level_db_spl`` reference), metres.
 _REF_DISTANCE_M = 1.0
+#: Placeholder measurement distance of the FABIAN set (SSR's format stores none), metres.
+FABIAN_DISTANCE_M = 2.0
 #: Seconds of rendered audio kept for ``EarRenderer.block`` windows reaching into the past.
 HISTORY_S = 2.0
 
@@ -56,7 +58,7 @@ HISTORY_S = 2.0
 @lru_cache(maxsize=4)
 def load_hrirs(kind: str, sphere_radius_m: float):  # noqa: ANN201 - HRIRSet | SphereHead
     """The HRIRs of ``EarConfig.hrtf`` (cached): the shipped KEMAR sets or the sphere model."""
-    from bvm.hrtf import SphereHead, load_mit_kemar, load_sofa
+    from bvm.hrtf import SphereHead, load_mit_kemar, load_sofa, load_ssr_wav
 
     if kind == "qu_kemar_3m":
         return load_sofa(data_path("hrtf", "qu_kemar_3m", "KEMAR_HRTFs_lfcorr.sofa"))
@@ -64,6 +66,8 @@ def load_hrirs(kind: str, sphere_radius_m: float):  # noqa: ANN201 - HRIRSet | S
         return load_mit_kemar(data_path("hrtf", "mit_kemar", "mit_kemar_normal_pinna.npz"))
     if kind == "sphere":
         return SphereHead(radius_m=sphere_radius_m)
+    if kind == "fabian":  # the format stores no distance: only directions are used (1/r from the placeholder)
+        return load_ssr_wav(data_path("hrtf", "fabian", "hrirs_fabian_min_phase_eq.wav"), distance_m=FABIAN_DISTANCE_M)
     raise ValueError(f"unknown hrtf {kind!r}")
 
 

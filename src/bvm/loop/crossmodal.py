@@ -1,0 +1,294 @@
+"""Vision teaches audition: the loop adapts its binaural model to the head it runs on (an addition).
+
+A binaural model calibrated on other heads misreads a new head systematically: its acoustic midline
+can be turned from the head frame, its ITDs scaled (:mod:`bvm.audition.adaptation`). A robot can
+measure both without a calibration session, because its cameras see the talker it hears. This
+module turns what the loop already has into labels for :func:`bvm.audition.fit_adaptation`:
+
+1. **The visual label** (:func:`visual_label`). The newest vision frame (at most
+   ``max_frame_age_s`` old) ranges surfaces column by column (:func:`bvm.loop.evidence.frame_findings`:
+   a distance index, *free* or *unknown*, and whether it informed the column at all). Around the
+   direction a block is heard from (the current model's MAP, head frame), the nearest ranged
+   surface within ``search_radius_deg`` seeds a *foreground blob*: the 4-connected columns ranged
+   within ``depth_margin_cells`` distance cells behind the seed. A talker stands in front of what
+   is behind it, so the blob is the talker; its label is the azimuth of the blob's mean
+   direction, in the head frame (``d_H = R_EH^T d_E``). The label is refused when the blob is
+   smaller than ``min_columns``, wider than ``max_width_deg`` of azimuth (a wall, a table top), or
+   when on one of its elevation rows the frame informs no column within ``side_view_deg`` beside
+   it on either side (the view may end there, and the centre of what is seen would not be the
+   talker's; a silhouette's own stereo dropouts are narrower).
+2. **The gate.** The block is kept when its heard azimuth lies within ``gate_deg`` of the label:
+   the label is the direction of *something* in front, the gate ties it to the block's sound (a
+   block heard from the back, or from a loudspeaker beside the talker, is not a label of it).
+   The fit's outlier term absorbs the gated blocks that still belong to another sound.
+3. **The fit.** After ``min_labels`` kept blocks and every ``refit_every`` new ones, the *base*
+   model (the one the loop started with) is adapted on the newest ``max_labels`` blocks
+   (:func:`bvm.audition.fit_adaptation` with ``adaptation``, then :func:`bvm.audition.adapt_model`)
+   and the loop hears through the adapted model from the next step on. Fitting the base model
+   each time, not the last adapted one, keeps one bad batch from compounding.
+
+Limits: the label is the blob's azimuthal centre, taken as the mouth's (a person is left-right
+symmetric to within a few degrees); only the azimuth is labelled (the models are horizontal-plane);
+the fit runs inside the step that completes a batch (0.2-1.2 s for the simulator's single-table
+model on 2 cores, 6-7 s for a mixture over 24 blocks: the step is late by that much, which the
+simulated clock does not see and a real-time loop would).
+
+>>> import numpy as np
+>>> from bvm.grid import GridSpec
+>>> from bvm.loop.evidence import FREE
+>>> spec = GridSpec(n_rho=4, d_theta_deg=2.0, d_phi_deg=2.0)
+>>> found = np.full(spec.shape[1:], FREE)          # a frame that sees everything free...
+>>> j = np.abs(np.degrees(spec.theta_centers) - 20.0) < 5.0
+>>> k = np.abs(np.degrees(spec.phi_centers)) < 9.0
+>>> found[np.ix_(j, k)] = 2                        # ...but a blob 10 deg wide ranged at cell 2, at +20 deg
+>>> in_view = np.ones(spec.shape[1:], bool)
+>>> label = visual_label(found, in_view, spec, np.eye(3), heard_azimuth_rad=np.radians(14.0))
+>>> round(float(np.degrees(label)), 3)
+20.0
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy import ndimage
+
+from bvm._config_io import checked_kwargs
+from bvm.audition import AdaptationConfig, BinauralCues, BinauralSensorModel, adapt_model, fit_adaptation
+from bvm.geometry import direction_to_angles
+from bvm.grid import GridSpec, column_directions
+
+__all__ = ["CrossModalConfig", "visual_label", "LabelledBlock", "AdaptationFit", "CrossModalAdapter"]
+
+#: 4-connectivity of the blob (columns sharing an edge in azimuth or elevation).
+_FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)
+
+
+@dataclass(frozen=True)
+class CrossModalConfig:
+    """Options of :class:`CrossModalAdapter` (the module docstring's steps).
+
+    ``search_radius_deg``: how far from the heard direction the blob's seed may lie (great
+    circle), degrees; it must cover the error of the model being adapted. ``depth_margin_cells``:
+    distance cells by which the blob's columns may lie behind the seed (a person's front is
+    rounded). ``min_columns``: the smallest blob. ``max_width_deg``: the widest blob, azimuth,
+    degrees. ``gate_deg``: the largest |heard - label| azimuth of a kept block, degrees.
+    ``side_view_deg``: on each elevation row of the blob, how far beside it (azimuth, degrees) the
+    frame must inform some column on both sides (else the talker may go on out of view).
+    ``max_frame_age_s``: the oldest vision frame a block may be labelled with, seconds.
+    ``min_labels``, ``refit_every``, ``max_labels``: kept blocks before the first fit, between
+    fits, and the most a fit uses (the newest). ``adaptation``: the fit's priors and grid.
+    """
+
+    search_radius_deg: float = 20.0
+    depth_margin_cells: int = 1
+    min_columns: int = 6
+    max_width_deg: float = 30.0
+    gate_deg: float = 20.0
+    side_view_deg: float = 8.0
+    max_frame_age_s: float = 0.3
+    min_labels: int = 12
+    refit_every: int = 12
+    max_labels: int = 120
+    adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.max_frame_age_s, bool) or not (isinstance(self.max_frame_age_s, (int, float))
+                                                           and 0.0 <= self.max_frame_age_s < math.inf):
+            raise ValueError(f"max_frame_age_s must be a number of seconds >= 0, got {self.max_frame_age_s!r}")
+        for name in ("search_radius_deg", "max_width_deg", "gate_deg", "side_view_deg"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and 0.0 < v <= 180.0):
+                raise ValueError(f"{name} must be an angle in (0, 180] degrees, got {v!r}")
+        for name, lo in (("depth_margin_cells", 0), ("min_columns", 1), ("min_labels", 1), ("refit_every", 1),
+                         ("max_labels", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
+        if self.max_labels < self.min_labels:
+            raise ValueError(f"max_labels ({self.max_labels}) must be at least min_labels ({self.min_labels})")
+        if not isinstance(self.adaptation, AdaptationConfig):
+            raise TypeError(f"adaptation must be an AdaptationConfig, got {type(self.adaptation).__name__}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "CrossModalConfig":
+        return cls(**checked_kwargs(cls, d))
+
+
+def _head_angles(spec: GridSpec, R_EH: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Head-frame azimuth and elevation ``(n_theta, n_phi)`` of every column's centre."""
+    th, ph = direction_to_angles(column_directions(spec) @ R_EH)  # rows are d_H^T = d_E^T R_EH
+    return th.reshape(spec.shape[1:]), ph.reshape(spec.shape[1:])
+
+
+def visual_label(found: NDArray[np.integer], informed: NDArray[np.bool_], spec: GridSpec, R_EH: NDArray[np.float64],
+                 *, heard_azimuth_rad: float, heard_elevation_rad: float = 0.0,
+                 config: CrossModalConfig | None = None) -> float | None:
+    """Head-frame azimuth (rad) of the foreground blob a vision frame ranged near a heard direction.
+
+    ``found``, ``informed``: ``(n_theta, n_phi)`` what the frame found per column and whether it
+    informed it at all (:func:`bvm.loop.evidence.frame_findings`: a distance index, ``FREE`` or
+    ``UNKNOWN``); ``R_EH``: the head pose of the frame (head-to-map); ``heard_*``: the block's
+    heard direction, head frame, radians. ``None`` when no blob passes the module docstring's tests.
+    """
+    config = CrossModalConfig() if config is None else config
+    found, informed = np.asarray(found), np.asarray(informed, dtype=bool)
+    if found.shape != spec.shape[1:] or informed.shape != spec.shape[1:]:
+        raise ValueError(f"found and informed must have the grid's column shape {spec.shape[1:]}, "
+                         f"got {found.shape} and {informed.shape}")
+    if not (math.isfinite(heard_azimuth_rad) and math.isfinite(heard_elevation_rad)):
+        raise ValueError(f"the heard direction must be finite, got ({heard_azimuth_rad}, {heard_elevation_rad})")
+    th, ph = _head_angles(spec, np.asarray(R_EH, dtype=np.float64))
+    cos_angle = (np.cos(ph) * math.cos(heard_elevation_rad) * np.cos(th - heard_azimuth_rad)
+                 + np.sin(ph) * math.sin(heard_elevation_rad))
+    near = (cos_angle >= math.cos(math.radians(config.search_radius_deg))) & (found >= 0)
+    if not near.any():
+        return None
+    seed_depth = int(found[near].min())
+    blob_mask = (found >= seed_depth) & (found <= seed_depth + config.depth_margin_cells)
+    labels, _ = ndimage.label(blob_mask, structure=_FOUR_CONNECTED)
+    # the seed: the column at the nearest depth closest to the heard direction; the blob is its component
+    at_seed = near & (found == seed_depth)
+    nearest = np.unravel_index(int(np.argmax(np.where(at_seed, cos_angle, -np.inf))), found.shape)
+    blob = labels == labels[nearest]
+    if int(blob.sum()) < config.min_columns or not _in_view_beside(blob, informed, spec, config.side_view_deg):
+        return None
+    blob_th = th[blob]
+    # the mean direction's azimuth (head frame), and the width about it
+    mean_az = math.atan2(float(np.sum(np.cos(ph[blob]) * np.sin(blob_th))),
+                         float(np.sum(np.cos(ph[blob]) * np.cos(blob_th))))
+    spread = np.degrees(np.angle(np.exp(1j * (blob_th - mean_az))))
+    if float(spread.max() - spread.min()) > config.max_width_deg:
+        return None
+    return mean_az
+
+
+def _in_view_beside(blob: NDArray[np.bool_], informed: NDArray[np.bool_], spec: GridSpec, side_deg: float) -> bool:
+    """Whether, on every elevation row of the blob, the frame informs some column within ``side_deg``
+    of azimuth to each side of it (the view goes on beyond the blob; a silhouette's own dropouts
+    are narrower)."""
+    n_theta = spec.shape[1]
+    w = max(1, int(math.ceil(side_deg / spec.d_theta_deg)))
+    for k in np.flatnonzero(blob.any(axis=0)):
+        j = np.flatnonzero(blob[:, k])
+        lo, hi = int(j.min()), int(j.max())
+        left, right = np.arange(lo - w, lo), np.arange(hi + 1, hi + 1 + w)
+        if spec.theta_wraps:
+            left, right = left % n_theta, right % n_theta
+        elif lo - w < 0 or hi + w >= n_theta:
+            return False
+        if not (informed[left, k].any() and informed[right, k].any()):
+            return False
+    return True
+
+
+@dataclass(frozen=True)
+class LabelledBlock:
+    """One detected block the adapter considered: time ``t`` (s), heard azimuth (head frame, rad,
+    through the model in use then), the visual label (rad, NaN when refused) and whether it was kept."""
+
+    t: float
+    heard_azimuth_rad: float
+    label_azimuth_rad: float
+    kept: bool
+
+
+@dataclass(frozen=True)
+class AdaptationFit:
+    """One refit: at time ``t`` (s), on ``n_blocks`` kept blocks, the result (offset, ITD scale, sds,
+    log-score gain) and the fit's wall time ``fit_s`` (s)."""
+
+    t: float
+    n_blocks: int
+    offset_rad: float
+    itd_scale: float
+    offset_sd_rad: float
+    itd_scale_sd: float
+    log_score_gain: float
+    fit_s: float
+
+
+class CrossModalAdapter:
+    """The loop's teacher of audition (module docstring): give it each step's vision findings and
+    detected blocks (:meth:`observe`), read :attr:`model` after :meth:`refit_due` / :meth:`refit`."""
+
+    def __init__(self, model: BinauralSensorModel, spec: GridSpec, *, config: CrossModalConfig | None = None
+                 ) -> None:
+        if not isinstance(model, BinauralSensorModel):
+            raise TypeError(f"model must be a BinauralSensorModel, got {type(model).__name__}")
+        self.config = CrossModalConfig() if config is None else config
+        if not isinstance(self.config, CrossModalConfig):
+            raise TypeError(f"config must be a CrossModalConfig, got {type(self.config).__name__}")
+        self.base_model, self.model, self.spec = model, model, spec
+        self._cues: list[BinauralCues] = []
+        self._labels: list[float] = []
+        self._since_fit = 0
+        self.blocks: list[LabelledBlock] = []
+        self.fits: list[AdaptationFit] = []
+
+    @property
+    def n_kept(self) -> int:
+        """Kept (labelled) blocks so far."""
+        return sum(b.kept for b in self.blocks)
+
+    def observe(self, t: float, cues: BinauralCues, frame: tuple[NDArray[np.intp], NDArray[np.bool_]] | None,
+                R_EH: NDArray[np.float64]) -> LabelledBlock | None:
+        """Consider one block heard at ``t`` (s) with the head at ``R_EH``; ``frame``: the newest vision
+        frame's ``(found, informed)`` (:func:`bvm.loop.evidence.frame_findings`) if one is recent
+        enough (``max_frame_age_s``), else None. Returns its record (None if not detected)."""
+        if not cues.detected:
+            return None
+        heard, heard_el, _ = self.model.localise(cues)
+        label = math.nan
+        if frame is not None:
+            got = visual_label(*frame, self.spec, R_EH, heard_azimuth_rad=heard, heard_elevation_rad=heard_el,
+                               config=self.config)
+            label = math.nan if got is None else got
+        diff = abs(math.remainder(heard - label, 2.0 * math.pi)) if math.isfinite(label) else math.inf
+        kept = diff <= math.radians(self.config.gate_deg)
+        if kept:
+            self._cues.append(cues)
+            self._labels.append(label)
+            self._since_fit += 1
+            if len(self._labels) > self.config.max_labels:  # keep the newest
+                del self._cues[0], self._labels[0]
+        rec = LabelledBlock(t=float(t), heard_azimuth_rad=float(heard), label_azimuth_rad=float(label), kept=kept)
+        self.blocks.append(rec)
+        return rec
+
+    def refit_due(self) -> bool:
+        """Whether enough new labels arrived for a (re)fit."""
+        need = self.config.min_labels if not self.fits else self.config.refit_every
+        return len(self._labels) >= self.config.min_labels and self._since_fit >= need
+
+    def summary(self) -> dict[str, Any]:
+        """What the adapter did, for ``metrics.json``: blocks considered and kept, and every fit
+        (time, blocks, midline offset and its sd in degrees, ITD scale and its sd, log-score gain
+        in nats, wall time in seconds)."""
+        return {
+            "n_blocks": len(self.blocks), "n_labelled": self.n_kept,
+            "fits": [{"t_s": f.t, "n_blocks": f.n_blocks, "offset_deg": math.degrees(f.offset_rad),
+                      "offset_sd_deg": math.degrees(f.offset_sd_rad), "itd_scale": f.itd_scale,
+                      "itd_scale_sd": f.itd_scale_sd, "log_score_gain_nats": f.log_score_gain, "fit_s": f.fit_s}
+                     for f in self.fits],
+        }
+
+    def refit(self, t: float) -> AdaptationFit:
+        """Fit the base model on the kept blocks and hear through the result from now on."""
+        c0 = time.perf_counter()
+        fit = fit_adaptation(self.base_model, self._cues, self._labels, config=self.config.adaptation)
+        self.model = adapt_model(self.base_model, offset_rad=fit.offset_rad, itd_scale=fit.itd_scale)
+        rec = AdaptationFit(t=float(t), n_blocks=fit.n_blocks, offset_rad=fit.offset_rad, itd_scale=fit.itd_scale,
+                            offset_sd_rad=fit.offset_sd_rad, itd_scale_sd=fit.itd_scale_sd,
+                            log_score_gain=fit.log_score_gain, fit_s=time.perf_counter() - c0)
+        self.fits.append(rec)
+        self._since_fit = 0
+        return rec
