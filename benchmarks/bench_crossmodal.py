@@ -29,7 +29,7 @@ adapting costs or buys where the model already fits the head (added after the FA
 
 Nothing was tuned on these runs: the adapter's options were set before the first run of this
 benchmark, from the scenario's geometry (the talker's width, the camera's field of view). The full
-run takes about 20 minutes on two cores.
+run takes 20-30 minutes on two cores.
 """
 
 from __future__ import annotations
