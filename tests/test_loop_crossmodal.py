@@ -178,3 +178,55 @@ def test_closed_loop_on_an_unseen_head_learns_its_midline_from_what_the_cameras_
     assert abs(after["bias_deg"]) < abs(before["bias_deg"]), (before, after)
     assert sum(d.audio_labels for d in res.diagnostics) == a["n_labelled"]
     assert sum(d.audio_refit for d in res.diagnostics) == len(a["fits"])
+
+
+class _Frames:
+    """A source that delivers its queued readings once each, in order."""
+
+    def __init__(self, readings: list) -> None:
+        self.readings = list(readings)
+
+    def poll(self) -> list:
+        out, self.readings = self.readings, []
+        return out
+
+
+class _Turn:
+    """Egomotion that turns the map by ``d_theta`` (rad) on the given steps' samples."""
+
+    def __init__(self, turning_steps: set[int]) -> None:
+        self.turning_steps, self.k = turning_steps, 0
+
+    def increment(self, samples, *, R_EH):  # noqa: ANN001 - the bvm.loop.Egomotion protocol
+        self.k += 1
+        return (math.radians(4.0), 0.0) if self.k - 1 in self.turning_steps else (0.0, 0.0)
+
+
+@pytest.mark.parametrize("turn", [False, True])
+def test_the_loop_labels_a_later_block_with_the_held_frame_unless_the_map_turned(turn):
+    """A vision frame at step 0 ranges a blob at +11 deg; blocks heard from there arrive at steps 0 and
+    1. The block of step 1 is labelled with the frame held from step 0, unless the map's content was
+    shifted in between (by 4 deg: two cells; the frame's findings are in the indices before it)."""
+    from bvm.loop import BinauralFrame, InertialSample, LikelihoodFrame, LoopConfig, PerceptionLoop
+    from bvm.loop.timing import FakeClock
+    from bvm.map import BVM
+
+    spec = GridSpec(n_rho=4, d_theta_deg=2.0, d_phi_deg=4.0)
+    found = _frame(11.0)
+    lik = np.ones((2, *spec.shape), np.float32)
+    lik[1] = np.where(found[None] == 2, np.where(np.arange(4)[:, None, None] == 2, 10.0, 0.5), 0.5)
+    model = _synthetic_model()
+    j = int(np.argmin(np.abs(model.azimuth - math.radians(11.0))))
+    cues = _cues(float(model.itd_mean_s[0, j]), model.ild_mean_db[0, j, 0])
+    adapter = CrossModalAdapter(model, spec)
+    imu = [InertialSample(t=0.05 * i, gyro=np.zeros(3), accel=np.array([0.0, 9.81, 0.0])) for i in range(4)]
+    loop = PerceptionLoop(spec, config=LoopConfig(rate_hz=10.0, gaze="fixed"), map=BVM(spec),
+                          vision=_Frames([LikelihoodFrame(t=0.0, likelihood=lik)]),
+                          audition=_Frames([BinauralFrame(t=0.0, cues=cues), BinauralFrame(t=0.1, cues=cues)]),
+                          inertial=_Frames(imu), egomotion=_Turn({1} if turn else set()), clock=FakeClock(),
+                          audition_adapter=adapter)
+    loop.run(2)
+    assert len(adapter.blocks) == 2 and round(math.degrees(adapter.blocks[0].label_azimuth_rad)) == 11
+    second = adapter.blocks[1]
+    assert math.isnan(second.label_azimuth_rad) if turn else second.kept
+    assert [d.audio_labels for d in loop.diagnostics] == [1, 0 if turn else 1]

@@ -329,6 +329,8 @@ class PerceptionLoop:
             rotation = (float(d_theta), float(d_phi))
             if rotation != (0.0, 0.0):
                 shifts = self.map.rotate(*rotation)
+                if shifts != (0, 0):  # the held frame's findings are in the map's indices before the shift
+                    self._last_frame = None
                 if self.ledger is not None:
                     self.ledger.shift(*shifts, theta_wraps=self.spec.theta_wraps)
         c2 = time.perf_counter()
