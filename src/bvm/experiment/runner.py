@@ -558,7 +558,7 @@ def crossmodal_scores(adapter: CrossModalAdapter, heard_truth: list[tuple[float,
     heard: dict[str, dict[str, list[float]]] = {w: {"all": [], "front": []} for w in ("before", "after")}
     label_err: list[float] = []
     for b in adapter.blocks:
-        k = int(np.searchsorted(steps_t, b.t - 1e-9))
+        k = int(np.searchsorted(steps_t, b.t - 1e-9))  # the first step at or after the block (1 ns float slack)
         if k >= len(heard_truth):
             continue
         _, az, active = heard_truth[k]

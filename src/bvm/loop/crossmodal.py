@@ -125,8 +125,7 @@ class CrossModalConfig:
 
 def _head_angles(spec: GridSpec, R_EH: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Head-frame azimuth and elevation ``(n_theta, n_phi)`` of every column's centre."""
-    th, ph = direction_to_angles(column_directions(spec) @ R_EH)  # rows are d_H^T = d_E^T R_EH
-    return th.reshape(spec.shape[1:]), ph.reshape(spec.shape[1:])
+    return direction_to_angles(column_directions(spec) @ R_EH)  # rows are d_H^T = d_E^T R_EH
 
 
 def visual_label(found: NDArray[np.integer], informed: NDArray[np.bool_], spec: GridSpec, R_EH: NDArray[np.float64],

@@ -192,7 +192,6 @@ class PerceptionLoop:
         self.vision_model, self.audition_model = vision_model, audition_model
         self.adapter = audition_adapter
         self._last_frame: tuple[float, tuple[NDArray[np.intp], NDArray[np.bool_]]] | None = None
-        self._vision_t = math.nan  # time of the newest vision frame of the step
         if audition_adapter is not None:
             if audition_adapter.spec != spec:
                 raise ValueError(f"audition_adapter.spec {audition_adapter.spec} differs from the loop's spec {spec}")
@@ -267,12 +266,12 @@ class PerceptionLoop:
                 raise TypeError(f"{name} source returned a {type(fr).__name__}, which it cannot carry")
         return liks, interest
 
-    def _teach(self, frames: list[Any], vis_liks: list[NDArray[np.float32]], pose: HeadPose) -> int:
-        """Give the adapter this step's detected blocks with what its vision frames ranged; returns
-        the blocks it kept as labelled."""
+    def _teach(self, frames: list[Any], vis: list[Any], vis_liks: list[NDArray[np.float32]], pose: HeadPose) -> int:
+        """Give the adapter this step's detected blocks with what its vision frames (``vis``, their
+        likelihoods ``vis_liks``) ranged; returns the blocks it kept as labelled."""
         assert self.adapter is not None
-        if vis_liks:  # the newest frame of the step, kept for the next steps' blocks
-            self._last_frame = (self._vision_t, frame_findings(vis_liks[-1]))
+        if vis_liks:  # the newest frame of the step (last in both lists), kept for the next steps' blocks
+            self._last_frame = (float(vis[-1].t), frame_findings(vis_liks[-1]))
         kept = 0
         for fr in frames:
             if isinstance(fr, BinauralFrame):
@@ -337,11 +336,9 @@ class PerceptionLoop:
         tm["rotate"] = c2 - c1
 
         vis_liks, _ = self._likelihoods("vision", vis, pose)
-        if vis:
-            self._vision_t = float(vis[-1].t)
         c3 = time.perf_counter()
         tm["vision"] = c3 - c2
-        n_labels = self._teach(aud, vis_liks, pose) if self.adapter is not None else 0
+        n_labels = self._teach(aud, vis, vis_liks, pose) if self.adapter is not None else 0
         aud_liks, interest = self._likelihoods("audition", aud, pose)
         refit = self.adapter is not None and self.adapter.refit_due()
         if refit:  # heard through from the next step on (bvm.loop.crossmodal)
