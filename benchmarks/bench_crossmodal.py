@@ -19,17 +19,27 @@ Scored against the simulator's ground truth (:func:`bvm.experiment.runner.crossm
 the visual labels' error, and the heard azimuth's error (median |heard - true|) and bias
 (median of heard - true), for talkers within 30 deg of the front (where the labels come from)
 and for all talker directions within 45 deg of what was heard; the control over its whole run,
-the adapted run after its first fit. Reference for the fitted midline: FABIAN's HRIRs' GCC-PHAT
+the adapted run after its first fit; and the control over the same window as the fitted runs
+(from the step its 12th label is kept on: the runs of a seed are one run until the first fit, so
+this is their common start), and the fitted runs' own blocks after the fit heard through the
+model as calibrated (``unadapted_after_first_fit``: paired, the same blocks; both added in a later
+stop). Reference for the fitted midline: FABIAN's HRIRs' GCC-PHAT
 ITDs cross zero at -3.1 deg (tests/test_audition_adaptation.py). The map's exploration span,
 surface recall and precision (docs/experiments.md) show what the runs' maps did; once the model
 changes, the runs hear other directions and their gaze paths part, so these are not paired.
 
 Then the same control and adapted runs with the calibration head's own ears (QU KEMAR): what
 adapting costs or buys where the model already fits the head (added after the FABIAN runs).
+Then FABIAN again with the scene's 6 x 3 x 6 m room made reverberant, RT60 0.3 s
+(``ExperimentConfig.room_rt60_s``, :mod:`bvm.sim.reverberation`; added in a later stop): the
+labelled blocks then carry the room's reflections, which pulled the fitted ITD scale in on the
+offline benchmark (docs/audition-benchmark.md, audition7); and the calibration head in that room,
+where whatever the fit learns is the room's. Their runs last twice as long (see
+:data:`CONDITIONS`). ``BVM_BENCH_XM_CONDITIONS=3,4`` runs those tables alone.
 
 Nothing was tuned on these runs: the adapter's options were set before the first run of this
 benchmark, from the scenario's geometry (the talker's width, the camera's field of view). The full
-run takes 20-30 minutes on two cores.
+run takes 45-60 minutes on two cores.
 """
 
 from __future__ import annotations
@@ -42,7 +52,7 @@ from pathlib import Path
 import numpy as np
 
 from bvm.audition import AdaptationConfig
-from bvm.experiment import ExperimentConfig, run_experiment
+from bvm.experiment import ExperimentConfig, ExperimentResult, run_experiment
 from bvm.loop import CrossModalConfig
 
 QUICK = os.environ.get("BVM_BENCH_QUICK", "") not in ("", "0")
@@ -54,15 +64,45 @@ MODES = {"control": CrossModalConfig(min_labels=NEVER, max_labels=NEVER), "adapt
          "offset only": CrossModalConfig(adaptation=AdaptationConfig(n_itd_scales=1))}
 
 
-#: The robot's ears: FABIAN (a head the model was not calibrated on), and the calibration head itself
-#: (what adapting costs or buys where the model already fits the head; not the offset-only variant).
-EARS = {"FABIAN": ("fabian", tuple(MODES)), "QU KEMAR (calibration head)": ("qu_kemar_3m", ("control", "adapted"))}
+#: The robot's ears and room: FABIAN (a head the model was not calibrated on), anechoic; the
+#: calibration head itself (what adapting costs or buys where the model already fits the head; not
+#: the offset-only variant); FABIAN in the scene's room made reverberant (added after the first two).
+#: Per condition: ears, RT60 (s), run length (s), runs. The room's runs are twice as long: in 90 s
+#: its seed-0 run labelled 11 blocks, one short of the first fit (the room refuses more blocks as
+#: undetected, and the head looks at the talker less often).
+CONDITIONS = {"FABIAN": ("fabian", 0.0, DURATION_S, tuple(MODES)),
+              "QU KEMAR (calibration head)": ("qu_kemar_3m", 0.0, DURATION_S, ("control", "adapted")),
+              "FABIAN, room RT60 0.3 s": ("fabian", 0.3, 2.0 * DURATION_S, tuple(MODES)),
+              "QU KEMAR (calibration head), room RT60 0.3 s": ("qu_kemar_3m", 0.3, 2.0 * DURATION_S, tuple(MODES))}
+#: ``BVM_BENCH_XM_CONDITIONS``: a comma-separated subset of the table numbers (1-based), e.g. "3".
+_PICK = os.environ.get("BVM_BENCH_XM_CONDITIONS", "")
 
 
-def _run(ears: str, mode: str, seed: int, root: Path) -> dict:
-    cfg = ExperimentConfig(duration_s=DURATION_S, seed=seed, ears_hrtf=ears, audition_head="qu_kemar_3m",
-                           crossmodal=MODES[mode], snapshot_times_s=())
-    return run_experiment(cfg, root / f"{ears}_{mode}_{seed}".replace(" ", "_"), figures=False).metrics
+def _run(ears: str, rt60_s: float, duration_s: float, mode: str, seed: int, root: Path) -> ExperimentResult:
+    cfg = ExperimentConfig(duration_s=duration_s, seed=seed, ears_hrtf=ears, audition_head="qu_kemar_3m",
+                           room_rt60_s=rt60_s, crossmodal=MODES[mode], snapshot_times_s=())
+    return run_experiment(cfg, root / f"{ears}_{rt60_s}_{mode}_{seed}".replace(" ", "_"), figures=False)
+
+
+def _first_fit_time(res: ExperimentResult) -> float:
+    """When the fitted runs of the same seed fit first: the step in which the control's kept labels
+    reach ``min_labels`` (until then the runs are the same run). Infinite when they never do."""
+    n = 0
+    for d in res.diagnostics:
+        n += d.audio_labels
+        if n >= MODES["adapted"].min_labels:
+            return d.t
+    return float("inf")
+
+
+def _window(blocks: list[dict], t0: float) -> dict[str, dict]:
+    """Heard error summaries of the scored blocks at or after ``t0`` (s), as ``crossmodal_scores`` gives them."""
+    out = {}
+    for part in ("all", "front"):
+        e = np.array([b["error_deg"] for b in blocks if b["t_s"] >= t0 and (part == "all" or b["front"])])
+        out[part] = ({"median_abs_deg": float(np.median(np.abs(e))), "bias_deg": float(np.median(e)), "n": int(e.size)}
+                     if e.size else {"median_abs_deg": None, "bias_deg": None, "n": 0})
+    return out
 
 
 def _fmt(x: float | None, spec: str = ".2f") -> str:
@@ -71,34 +111,47 @@ def _fmt(x: float | None, spec: str = ".2f") -> str:
 
 def main() -> None:
     t0 = time.perf_counter()
-    for head, (ears, modes) in EARS.items():
-        _table(head, ears, modes)
+    picked = {int(v) for v in _PICK.split(",") if v.strip()} or set(range(1, len(CONDITIONS) + 1))
+    for i, (head, (ears, rt60_s, duration_s, modes)) in enumerate(CONDITIONS.items(), start=1):
+        if i in picked:
+            _table(head, ears, rt60_s, duration_s, modes)
     print(f"({(time.perf_counter() - t0) / 60:.1f} min)")
 
 
-def _table(head: str, ears: str, modes: tuple[str, ...]) -> None:
+def _table(head: str, ears: str, rt60_s: float, duration_s: float, modes: tuple[str, ...]) -> None:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in SEEDS:
             for mode in modes:
-                m = _run(ears, mode, seed, Path(tmp))
+                res = _run(ears, rt60_s, duration_s, mode, seed, Path(tmp))
+                m = res.metrics
                 a = m["audition_adaptation"]
-                heard = a["heard_before_first_fit"] if mode == "control" else a["heard_after_first_fit"]
+                if mode == "control":
+                    # the whole run, and the fitted runs' window (after their first fit) of the same run
+                    t_fit = _first_fit_time(res)
+                    heard, same = a["heard_before_first_fit"], _window(a["heard_blocks"], t_fit)
+                else:  # and the same blocks heard through the model as calibrated: the paired comparison
+                    heard, same = a["heard_after_first_fit"], a["unadapted_after_first_fit"]
                 fit = a["fits"][-1] if a["fits"] else None
-                rows.append((seed, mode, a, heard, fit, m["exploration_span_final"],
+                rows.append((seed, mode, a, heard, same, fit, m["exploration_span_final"],
                              m["occupancy_scores"]["surface_recall"], m["occupancy_scores"]["precision"]))
-    print(f"\n{head} ears, QU KEMAR model, single_speaker fused, {DURATION_S:g} s x {len(SEEDS)} seeds")
-    print("| seed | run | labelled | label error median / bias (deg) | fits | last midline (deg) / ITD scale "
-          "| front: heard error / bias (n) | all: heard error / bias (n) | map: span / surface recall / precision |")
-    print("|---|---|---|---|---|---|---|---|---|")
-    for seed, mode, a, heard, fit, span, recall, precision in rows:
+    print(f"\n{head} ears, QU KEMAR model, single_speaker fused, {duration_s:g} s x {len(SEEDS)} seeds")
+    print("| seed | run | detected / visual labels / labelled | label error median / bias (deg) | fits "
+          "| last midline (deg) / ITD scale | front: heard error / bias (n) | all: heard error / bias (n) "
+          "| control: in the fitted runs' window; fitted: the same blocks unadapted; front / all (n) "
+          "| map: span / surface recall / precision |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for seed, mode, a, heard, same, fit, span, recall, precision in rows:
         f, al, le = heard["front"], heard["all"], a["label_error"]
-        print(f"| {seed} | {mode} | {a['n_labelled']} | {_fmt(le['median_abs_deg'])} / {_fmt(le['bias_deg'])} "
+        win = ("-" if same is None else f"{_fmt(same['front']['median_abs_deg'])} / "
+               f"{_fmt(same['all']['median_abs_deg'])} ({same['front']['n']} / {same['all']['n']})")
+        print(f"| {seed} | {mode} | {a['n_blocks']} / {a['n_visual_labels']} / {a['n_labelled']} "
+              f"| {_fmt(le['median_abs_deg'])} / {_fmt(le['bias_deg'])} "
               f"| {len(a['fits'])} | {_fmt(fit['offset_deg'] if fit else None)} / "
               f"{_fmt(fit['itd_scale'] if fit else None, '.3f')} "
               f"| {_fmt(f['median_abs_deg'])} / {_fmt(f['bias_deg'], '+.2f')} ({f['n']}) "
               f"| {_fmt(al['median_abs_deg'])} / {_fmt(al['bias_deg'], '+.2f')} ({al['n']}) "
-              f"| {span:.3f} / {recall:.3f} / {precision:.3f} |")
+              f"| {win} | {span:.3f} / {recall:.3f} / {precision:.3f} |")
     means = {}
     for mode in modes:
         for part in ("front", "all"):
@@ -107,9 +160,21 @@ def _table(head: str, ears: str, modes: tuple[str, ...]) -> None:
             means[mode, part] = float(np.mean(v)) if v else float("nan")
             print(f"{mode}, {part}: mean over seeds of the heard error {means[mode, part]:.2f} deg, "
                   f"of the bias {np.mean(b) if b else float('nan'):+.2f} deg")
+    for mode in modes:
+        for part in ("front", "all"):
+            v = [r[4][part]["median_abs_deg"] for r in rows if r[1] == mode and r[4][part]["n"]]
+            b = [r[4][part]["bias_deg"] for r in rows if r[1] == mode and r[4][part]["n"]]
+            means[mode, "paired", part] = float(np.mean(v)) if v else float("nan")
+            what = "control in the fitted runs' window" if mode == "control" else f"{mode}, its blocks unadapted"
+            print(f"{what}, {part}: mean heard error {means[mode, 'paired', part]:.2f} deg, "
+                  f"bias {np.mean(b) if b else float('nan'):+.2f} deg")
     for mode in modes[1:]:
+        c, p = ("control", "paired"), (mode, "paired")
         print(f"ratio {mode} / control, heard error: front {means[mode, 'front'] / means['control', 'front']:.2f}, "
-              f"all {means[mode, 'all'] / means['control', 'all']:.2f}")
+              f"all {means[mode, 'all'] / means['control', 'all']:.2f}; against the control in the same window: "
+              f"front {means[mode, 'front'] / means[(*c, 'front')]:.2f}, all {means[mode, 'all'] / means[(*c, 'all')]:.2f}; "
+              f"paired (the same blocks unadapted): front {means[mode, 'front'] / means[(*p, 'front')]:.2f}, "
+              f"all {means[mode, 'all'] / means[(*p, 'all')]:.2f}")
     fits = [f for r in rows if r[1] != "control" for f in r[2]["fits"]]
     if fits:
         print(f"fit wall time: median {np.median([f['fit_s'] for f in fits]):.2f} s, "

@@ -24,6 +24,8 @@ def test_grid_command_prints_the_cell_count_comparison(capsys):
         (["grid", "--rho-min", "3", "--rho-max", "2"], "must exceed rho_min"),
         (["run", "single_speaker", "--modality", "audio", "--adapt-audio", "--out", "{tmp}/e"], "needs modality 'fused'"),
         (["run", "single_speaker", "--ears", "kemar", "--out", "{tmp}/f"], "invalid choice: 'kemar'"),
+        (["run", "single_speaker", "--room-rt60", "-0.2", "--out", "{tmp}/g"], "room_rt60_s must be"),
+        (["run", "single_speaker", "--room-rt60", "9", "--out", "{tmp}/h"], "room_rt60_s must be"),
     ],
 )
 def test_bad_input_is_one_clear_error(argv, message, tmp_path, capsys):

@@ -131,6 +131,15 @@ def test_equation_sets_reach_every_model_and_are_saved(tmp_path, equations):
         ExperimentConfig(equations="typeset")
 
 
+def test_a_reverberant_room_reaches_the_ears_and_is_saved(tmp_path):
+    for rt in (0.0, 0.5):
+        r = run_experiment(small_config(modality="audio", duration_s=0.5, room_rt60_s=rt), tmp_path / str(rt),
+                           figures=False)
+        cfg = json.loads((r.out_dir / "config.json").read_text())
+        # "sim" is the simulator's own config as it ran
+        assert cfg["sim"]["ears"]["rt60_s"] == rt and cfg["experiment"]["room_rt60_s"] == rt
+
+
 def test_existing_output_folder_is_refused(tmp_path):
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "keep.txt").write_text("do not delete")

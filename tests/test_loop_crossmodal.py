@@ -142,8 +142,10 @@ def test_adapter_learns_a_turned_midline_from_visual_labels():
 
 def test_config_round_trip_and_validation():
     cfg = ExperimentConfig(crossmodal=CrossModalConfig(min_labels=6, refit_every=6), ears_hrtf="fabian",
-                           audition_head="qu_kemar_3m")
+                           audition_head="qu_kemar_3m", room_rt60_s=0.3)
     assert ExperimentConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match="room_rt60_s"):
+        ExperimentConfig(room_rt60_s=float("nan"))
     with pytest.raises(ValueError, match="fused"):
         ExperimentConfig(modality="audio", crossmodal=CrossModalConfig())
     with pytest.raises(ValueError, match="audition_head"):
@@ -169,6 +171,7 @@ def test_closed_loop_on_an_unseen_head_learns_its_midline_from_what_the_cameras_
     res = run_experiment(cfg, tmp_path / "run", figures=False)
     a = res.metrics["audition_adaptation"]
     assert a["n_labelled"] >= 8 and a["fits"], a
+    assert a["n_labelled"] <= a["n_visual_labels"] <= a["n_blocks"]
     assert a["label_error"]["median_abs_deg"] <= 1.0, a["label_error"]
     oracle = _oracle_midline_deg()
     assert -4.5 <= oracle <= -1.0, oracle  # FABIAN's ITDs cross zero at -3.1 deg (test_audition_adaptation)

@@ -113,6 +113,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_experiment_arguments(p, duration_default=30.0)
     p.add_argument("--ears", choices=HRTF_CHOICES, default=None,
                    help="the simulated robot's head (HRIRs), replacing the scenario's sim.ears.hrtf")
+    p.add_argument("--room-rt60", type=float, default=None, metavar="S",
+                   help="reverberation time of the simulated room, seconds (0: anechoic), replacing the "
+                        "scenario's sim.ears.rt60_s")
     p.add_argument("--audio-model-head", choices=HRTF_CHOICES, default=None,
                    help="the head the binaural model was calibrated on (default: the ears' own; only "
                         "qu_kemar_3m ships a model, others are calibrated once and cached)")
@@ -128,7 +131,8 @@ def run(args: argparse.Namespace) -> int:
     from bvm.loop.crossmodal import CrossModalConfig
 
     cfg = replace(config_from_args(args, scenario=args.scenario, modality=args.modality), ears_hrtf=args.ears,
-                  audition_head=args.audio_model_head, crossmodal=CrossModalConfig() if args.adapt_audio else None)
+                  room_rt60_s=args.room_rt60, audition_head=args.audio_model_head,
+                  crossmodal=CrossModalConfig() if args.adapt_audio else None)
     recorder = None
     if args.record is not None:
         from bvm.bags import SimRecorder

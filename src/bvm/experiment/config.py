@@ -20,7 +20,7 @@ from bvm.filter import FilterConfig
 from bvm.grid import GridSpec
 from bvm.loop.config import LoopConfig
 from bvm.loop.crossmodal import CrossModalConfig
-from bvm.sim.config import HRTF_CHOICES
+from bvm.sim.config import HRTF_CHOICES, MAX_RT60_S
 from bvm._config_io import checked_kwargs
 
 __all__ = ["ExperimentConfig", "MODALITY_CHOICES", "MODALITY_SETS", "EQUATION_SETS", "LOOP_FIELDS_SET_BY_EXPERIMENT"]
@@ -102,6 +102,10 @@ class ExperimentConfig:
     ears_hrtf : str or None
         The simulated ears' head-related impulse responses, one of ``bvm.sim.config.HRTF_CHOICES``
         (the robot's head), replacing the scenario's ``sim.ears.hrtf``; None: the scenario's.
+    room_rt60_s : float or None
+        The reverberation time of the simulated room, seconds (``bvm.sim.config.EarConfig.rt60_s``:
+        0 anechoic, at most ``bvm.sim.config.MAX_RT60_S``), replacing the scenario's; None: the
+        scenario's.
     audition_head : str or None
         The head the binaural model was calibrated on, one of ``bvm.sim.config.HRTF_CHOICES``
         (only ``"qu_kemar_3m"`` ships a model; the others are calibrated once and cached); None:
@@ -133,6 +137,7 @@ class ExperimentConfig:
     loop: LoopConfig | None = None
     audition: AuditionConfig | None = None
     ears_hrtf: str | None = None
+    room_rt60_s: float | None = None
     audition_head: str | None = None
     crossmodal: CrossModalConfig | None = None
 
@@ -178,6 +183,11 @@ class ExperimentConfig:
         for name in ("ears_hrtf", "audition_head"):
             if getattr(self, name) is not None and getattr(self, name) not in HRTF_CHOICES:
                 raise ValueError(f"{name} must be one of {HRTF_CHOICES} or None, got {getattr(self, name)!r}")
+        v = self.room_rt60_s
+        if v is not None:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and 0 <= v <= MAX_RT60_S):
+                raise ValueError(f"room_rt60_s must be a reverberation time in [0, {MAX_RT60_S}] s or None, got {v!r}")
+            object.__setattr__(self, "room_rt60_s", float(v))
         if self.crossmodal is not None:
             if not isinstance(self.crossmodal, CrossModalConfig):
                 raise TypeError(f"crossmodal must be a CrossModalConfig or None, got {type(self.crossmodal).__name__}")

@@ -217,6 +217,8 @@ def _build(cfg: ExperimentConfig, scenario: Scenario, times: FrontEndTimes, reco
     sim_cfg = scenario.sim
     if cfg.ears_hrtf is not None:  # the robot's head: another than the scenario's
         sim_cfg = replace(sim_cfg, ears=replace(sim_cfg.ears, hrtf=cfg.ears_hrtf))
+    if cfg.room_rt60_s is not None:  # the room's reverberation: another than the scenario's
+        sim_cfg = replace(sim_cfg, ears=replace(sim_cfg.ears, rt60_s=cfg.room_rt60_s))
     sim = Simulator(scenario, seed=cfg.seed, config=sim_cfg, camera=camera)
     spec = cfg.grid
     bvm_map = BVM(spec, config=cfg.filter_config)
@@ -551,12 +553,17 @@ def crossmodal_scores(adapter: CrossModalAdapter, heard_truth: list[tuple[float,
     are left out (other sounds). Errors are azimuth differences (heard - true), degrees,
     summarised by :func:`_error_summary`: the heard azimuth (through the model in use at the time)
     before the first fit and after it, for every talker direction and for talkers within
-    :data:`FRONT_DEG` of the front; and the visual labels the adapter kept.
+    :data:`FRONT_DEG` of the front; the same blocks after the first fit heard through the base
+    model (``unadapted_after_first_fit``: the paired comparison); and the visual labels the adapter
+    kept. ``heard_blocks``
+    lists every scored block (time in s, heard error in degrees, whether the talker was in
+    front), for scoring other time windows.
     """
     steps_t = np.array([h[0] for h in heard_truth])
     fit_t = adapter.fits[0].t if adapter.fits else math.inf
-    heard: dict[str, dict[str, list[float]]] = {w: {"all": [], "front": []} for w in ("before", "after")}
+    heard: dict[str, dict[str, list[float]]] = {w: {"all": [], "front": []} for w in ("before", "after", "unadapted")}
     label_err: list[float] = []
+    scored: list[dict[str, Any]] = []
     for b in adapter.blocks:
         k = int(np.searchsorted(steps_t, b.t - 1e-9))  # the first step at or after the block (1 ns float slack)
         if k >= len(heard_truth):
@@ -567,10 +574,14 @@ def crossmodal_scores(adapter: CrossModalAdapter, heard_truth: list[tuple[float,
         if not err or min(np.abs(err)) > HEARD_TALKER_DEG:
             continue
         i = int(np.argmin(np.abs(err)))
-        when = heard["before" if b.t < fit_t else "after"]
-        when["all"].append(err[i])
-        if abs(math.degrees(talkers[i])) <= FRONT_DEG:
-            when["front"].append(err[i])
+        front = abs(math.degrees(talkers[i])) <= FRONT_DEG
+        base_err = math.degrees(math.remainder(b.unadapted_azimuth_rad - talkers[i], 2 * math.pi))
+        pairs = [("before", err[i])] if b.t < fit_t else [("after", err[i]), ("unadapted", base_err)]
+        for when, e in pairs:
+            heard[when]["all"].append(e)
+            if front:
+                heard[when]["front"].append(e)
+        scored.append({"t_s": round(b.t, 4), "error_deg": round(err[i], 4), "front": front})
         if b.kept:
             label_err.append(math.degrees(math.remainder(b.label_azimuth_rad - talkers[i], 2 * math.pi)))
     return {
@@ -578,6 +589,8 @@ def crossmodal_scores(adapter: CrossModalAdapter, heard_truth: list[tuple[float,
         "label_error": _error_summary(label_err),
         "heard_before_first_fit": {w: _error_summary(v) for w, v in heard["before"].items()},
         "heard_after_first_fit": {w: _error_summary(v) for w, v in heard["after"].items()},
+        "unadapted_after_first_fit": {w: _error_summary(v) for w, v in heard["unadapted"].items()},
+        "heard_blocks": scored,
     }
 
 

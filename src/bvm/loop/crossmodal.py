@@ -192,12 +192,15 @@ def _in_view_beside(blob: NDArray[np.bool_], informed: NDArray[np.bool_], spec: 
 @dataclass(frozen=True)
 class LabelledBlock:
     """One detected block the adapter considered: time ``t`` (s), heard azimuth (head frame, rad,
-    through the model in use then), the visual label (rad, NaN when refused) and whether it was kept."""
+    through the model in use then), the visual label (rad, NaN when refused), whether it was kept,
+    and the azimuth the base model (as calibrated) hears in the same block (rad; a diagnostic: after
+    a fit, the paired comparison of the fit on the very same blocks)."""
 
     t: float
     heard_azimuth_rad: float
     label_azimuth_rad: float
     kept: bool
+    unadapted_azimuth_rad: float
 
 
 @dataclass(frozen=True)
@@ -259,7 +262,9 @@ class CrossModalAdapter:
             self._since_fit += 1
             if len(self._labels) > self.config.max_labels:  # keep the newest
                 del self._cues[0], self._labels[0]
-        rec = LabelledBlock(t=float(t), heard_azimuth_rad=float(heard), label_azimuth_rad=float(label), kept=kept)
+        unadapted = self.base_model.localise(cues)[0] if self.fits else heard
+        rec = LabelledBlock(t=float(t), heard_azimuth_rad=float(heard), label_azimuth_rad=float(label), kept=kept,
+                            unadapted_azimuth_rad=float(unadapted))
         self.blocks.append(rec)
         return rec
 
@@ -269,11 +274,14 @@ class CrossModalAdapter:
         return len(self._labels) >= self.config.min_labels and self._since_fit >= need
 
     def summary(self) -> dict[str, Any]:
-        """What the adapter did, for ``metrics.json``: blocks considered and kept, and every fit
+        """What the adapter did, for ``metrics.json``: blocks considered, given a visual label, and
+        kept (the heard azimuth within the gate of the label), and every fit
         (time, blocks, midline offset and its sd in degrees, ITD scale and its sd, log-score gain
         in nats, wall time in seconds)."""
         return {
-            "n_blocks": len(self.blocks), "n_labelled": self.n_kept,
+            "n_blocks": len(self.blocks),
+            "n_visual_labels": sum(math.isfinite(b.label_azimuth_rad) for b in self.blocks),
+            "n_labelled": self.n_kept,
             "fits": [{"t_s": f.t, "n_blocks": f.n_blocks, "offset_deg": math.degrees(f.offset_rad),
                       "offset_sd_deg": math.degrees(f.offset_sd_rad), "itd_scale": f.itd_scale,
                       "itd_scale_sd": f.itd_scale_sd, "log_score_gain_nats": f.log_score_gain, "fit_s": f.fit_s}

@@ -55,6 +55,8 @@ DEFAULT_LENS_FOCAL_M = 4.5e-3
 #: ``"fabian"`` (TU Berlin's head-and-torso simulator, horizontal plane) has no shipped binaural
 #: model: it is the head a model calibrated on another head is tried on (``ExperimentConfig.audition_head``).
 HRTF_CHOICES = ("qu_kemar_3m", "mit_kemar", "sphere", "fabian")
+#: Longest reverberation time the simulated ears render, seconds (they keep 2 s of history).
+MAX_RT60_S = 1.5
 
 
 def _check_positive(obj: Any, *names: str) -> None:
@@ -207,13 +209,17 @@ class EarConfig(_DictMixin):
     """Binaural rendering: which HRIRs, the sample rate and the microphones' self-noise.
 
     Signals are sound pressure in pascals at the ear canals. ``hrtf`` is one of
-    ``HRTF_CHOICES``; ``sphere_radius_m`` applies to the sphere model only.
+    ``HRTF_CHOICES``; ``sphere_radius_m`` applies to the sphere model only. ``rt60_s``: the
+    reverberation time of the scene's room, seconds; 0 renders the direct path alone (an
+    anechoic room), above 0 the room's reflections and diffuse tail too
+    (:mod:`bvm.sim.reverberation`), at most :data:`MAX_RT60_S`.
     """
 
     hrtf: str = "qu_kemar_3m"
     fs_hz: int = 44100
     mic_noise_db_spl: float = 27.0
     sphere_radius_m: float = 0.0875
+    rt60_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.hrtf not in HRTF_CHOICES:
@@ -221,6 +227,9 @@ class EarConfig(_DictMixin):
         if isinstance(self.fs_hz, bool) or not isinstance(self.fs_hz, int) or self.fs_hz < 8000:
             raise ValueError(f"EarConfig.fs_hz must be an integer >= 8000 Hz, got {self.fs_hz!r}")
         _check_positive(self, "sphere_radius_m")
+        _check_nonneg(self, "rt60_s")
+        if self.rt60_s > MAX_RT60_S:
+            raise ValueError(f"EarConfig.rt60_s must be at most {MAX_RT60_S} s, got {self.rt60_s}")
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,9 @@ left ear.
 Level calibration: measured sets have an arbitrary gain, so every HRIR is scaled by one
 constant that makes a frontal source at 1 m arrive with its free-field energy (mean over the
 two ears of ``sum(h^2)`` equal to 1); the sphere model is already referenced to free field.
-Propagation delay and Doppler shift are not modelled.
+Propagation delay and Doppler shift are not modelled. In a reverberant room
+(``rt60_s > 0``) the room's reflections and diffuse tail follow the direct path
+(:mod:`bvm.sim.reverberation`).
 """
 
 from __future__ import annotations
@@ -35,7 +37,9 @@ from scipy.io import wavfile
 from bvm.datasets import data_path
 from bvm.geometry import angles_to_direction, direction_to_angles
 from bvm.sim.config import EarConfig
+from bvm.sim.reverberation import RoomReverberation
 from bvm.sim.scenario import SourceSpec
+from bvm.sim.scene import Room
 
 __all__ = ["SourceTimeline", "EarRenderer", "MeasuredHrirs", "SphereHrirs", "load_hrirs", "P_REF_PA", "CHUNK_S"]
 
@@ -136,16 +140,20 @@ class _SpectrumCache(ABC):
         self._spectra: dict[tuple, NDArray[np.complex128]] = {}
 
     @abstractmethod
-    def _key(self, theta: float, phi: float, distance_m: float) -> tuple:
+    def key(self, theta: float, phi: float, distance_m: float) -> tuple:
         """Hashable identity of the HRIR used for this source position."""
 
     @abstractmethod
     def hrir(self, theta: float, phi: float, distance_m: float) -> NDArray[np.float64]:
         """``(2, n_taps)`` impulse responses for a head-frame source (rad, rad, m)."""
 
+    def keys(self, theta: NDArray[np.float64], phi: NDArray[np.float64], distance_m: float) -> list[tuple]:
+        """:meth:`key` of many directions ``(n,)`` (rad) at one distance (m)."""
+        return [self.key(float(a), float(b), distance_m) for a, b in zip(theta, phi)]
+
     def spectrum(self, theta: float, phi: float, distance_m: float, n_fft: int) -> NDArray[np.complex128]:
         """``(2, n_fft // 2 + 1)`` spectrum of ``hrir(theta, phi, distance_m)`` zero-padded to ``n_fft``."""
-        key = (self._key(theta, phi, distance_m), n_fft)
+        key = (self.key(theta, phi, distance_m), n_fft)
         cache = self._spectra
         if key not in cache:
             if len(cache) > _CACHE_MAX:
@@ -165,6 +173,7 @@ class MeasuredHrirs(_SpectrumCache):
     def __init__(self, hrirs, fs_hz: int) -> None:  # noqa: ANN001 - bvm.hrtf.HRIRSet
         super().__init__()
         self._set, self.fs_hz = hrirs, fs_hz
+        self._dirs = angles_to_direction(hrirs.azimuth, hrirs.elevation)  # (n_dirs, 3) unit vectors
         self.n_taps = int(math.ceil(hrirs.n_taps * fs_hz / hrirs.fs_hz))
         self._impulse = np.zeros(self.n_taps)
         self._impulse[0] = 1.0
@@ -174,14 +183,21 @@ class MeasuredHrirs(_SpectrumCache):
         self.gain = 1.0 / math.sqrt(float(np.mean(np.sum(h * h, axis=1))))
         self._cache.clear()
 
-    def _key(self, theta: float, phi: float, distance_m: float) -> tuple:
+    def key(self, theta: float, phi: float, distance_m: float) -> tuple:
         return (self._set.nearest_index(theta, phi), int(round(distance_m * 100.0)))
+
+    def keys(self, theta: NDArray[np.float64], phi: NDArray[np.float64], distance_m: float) -> list[tuple]:
+        if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(phi))):
+            raise ValueError("directions must be finite")
+        nearest = np.argmax(angles_to_direction(theta, phi) @ self._dirs.T, axis=1)
+        cm = int(round(distance_m * 100.0))
+        return [(int(i), cm) for i in nearest]
 
     def hrir(self, theta: float, phi: float, distance_m: float) -> NDArray[np.float64]:
         """``(2, n_taps)`` calibrated impulse responses for a head-frame source (rad, rad, m)."""
         from bvm.audition import render_binaural
 
-        key = self._key(theta, phi, distance_m)
+        key = self.key(theta, phi, distance_m)
         i = key[0]
         if key not in self._cache:
             if len(self._cache) > _CACHE_MAX:
@@ -234,7 +250,7 @@ class SphereHrirs(_SpectrumCache):
         cos_inc = self._head.ear_directions @ angles_to_direction(theta, phi)
         return np.rint(np.degrees(np.arccos(np.clip(cos_inc, -1.0, 1.0)))).astype(int)
 
-    def _key(self, theta: float, phi: float, distance_m: float) -> tuple:
+    def key(self, theta: float, phi: float, distance_m: float) -> tuple:
         i_l, i_r = self._incidence_deg(theta, phi)
         return (int(i_l), int(i_r), max(1, int(round(distance_m / _SPHERE_DIST_STEP_M))))
 
@@ -248,11 +264,16 @@ class EarRenderer:
     """Streams the two ear signals for sources moving relative to the head.
 
     ``positions(t)`` gives, for time ``t``, the head-frame positions ``(n_sources, 3)`` (m) of the
-    sources, in the order of ``sources``.
+    sources, in the order of ``sources``. A reverberant room (``config.rt60_s > 0``) needs the
+    scene's ``room`` and ``head_rotation(t)``, the head's rotation ``R_WH`` in the room frame
+    (whose origin is the head's centre): the room's part of each response
+    (:class:`bvm.sim.reverberation.RoomReverberation`) is added to the direct path.
     """
 
     def __init__(self, config: EarConfig, sources: tuple[SourceSpec, ...],
-                 positions: Callable[[float], NDArray[np.float64]], *, rng: np.random.Generator) -> None:
+                 positions: Callable[[float], NDArray[np.float64]], *, rng: np.random.Generator,
+                 room: Room | None = None, head_rotation: Callable[[float], NDArray[np.float64]] | None = None
+                 ) -> None:
         from bvm.hrtf import SphereHead
 
         self.config, self.fs_hz = config, config.fs_hz
@@ -262,7 +283,18 @@ class EarRenderer:
         hrirs = load_hrirs(config.hrtf, config.sphere_radius_m)
         self.hrirs = (SphereHrirs(hrirs, self.fs_hz) if isinstance(hrirs, SphereHead)
                       else MeasuredHrirs(hrirs, self.fs_hz))
-        self._tails = [np.zeros((2, self.hrirs.n_taps - 1)) for _ in self.sources]
+        self.reverberation: RoomReverberation | None = None
+        n_response = self.hrirs.n_taps
+        if config.rt60_s > 0:
+            if room is None or head_rotation is None:
+                raise ValueError(f"EarConfig.rt60_s = {config.rt60_s} s (a reverberant room) needs the scene's room "
+                                 "and the head's rotation: pass room= and head_rotation=")
+            # its own stream, spawned, so the microphones' noise draws stay those of the anechoic run
+            self.reverberation = RoomReverberation(self.hrirs, room, rt60_s=config.rt60_s, fs_hz=self.fs_hz,
+                                                   rng=rng.spawn(1)[0])
+            n_response = self.reverberation.n_samples
+        self._head_rotation = head_rotation
+        self._tails = [np.zeros((2, n_response - 1)) for _ in self.sources]
         self._cursor = 0  # next sample to render
         self._history = np.zeros((2, 0))
         self._noise_pa = P_REF_PA * 10.0 ** (config.mic_noise_db_spl / 20.0)
@@ -299,6 +331,9 @@ class EarRenderer:
                 n_fft = sp_fft.next_fast_len(n + tail.shape[1], real=True)
                 theta, phi = direction_to_angles(pos[k])
                 H = self.hrirs.spectrum(float(theta), float(phi), float(np.linalg.norm(pos[k])), n_fft)
+                if self.reverberation is not None:
+                    R_WH = self._head_rotation(t_mid)
+                    H = H + self.reverberation.spectrum(k, R_WH @ pos[k], R_WH, n_fft)
                 y += sp_fft.irfft(sp_fft.rfft(x, n_fft)[None, :] * H, n_fft, axis=-1)[:, : y.shape[1]]
             # overlap-add: the previous chunks' convolution tail (taps - 1 samples) continues here
             y[:, : tail.shape[1]] += tail

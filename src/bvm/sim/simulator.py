@@ -77,7 +77,8 @@ class Simulator:
         source_rng = np.random.default_rng([seed, SOURCE_STREAM])
         #: This run's sources: the scenario's, with the seed's start times and file order.
         self.sources = tuple(s.realise(source_rng) for s in scenario.sources)
-        self._ears = EarRenderer(cfg.ears, self.sources, self._source_positions_head, rng=self._rng)
+        self._ears = EarRenderer(cfg.ears, self.sources, self._source_positions_head, rng=self._rng,
+                                 room=self.scene.room, head_rotation=self.head.R_WH)
         self._timelines = {s.name: SourceTimeline(s, cfg.ears.fs_hz) for s in self.sources}
         self._t = 0.0
         self._gt_cache: dict[tuple[GridSpec, int], NDArray[np.float32]] = {}
