@@ -39,7 +39,7 @@ where whatever the fit learns is the room's. Their runs last twice as long (see
 
 Nothing was tuned on these runs: the adapter's options were set before the first run of this
 benchmark, from the scenario's geometry (the talker's width, the camera's field of view). The full
-run takes 45-60 minutes on two cores.
+run takes 70-80 minutes on two cores (the room tables alone about 50).
 """
 
 from __future__ import annotations
@@ -81,7 +81,10 @@ _PICK = os.environ.get("BVM_BENCH_XM_CONDITIONS", "")
 def _run(ears: str, rt60_s: float, duration_s: float, mode: str, seed: int, root: Path) -> ExperimentResult:
     cfg = ExperimentConfig(duration_s=duration_s, seed=seed, ears_hrtf=ears, audition_head="qu_kemar_3m",
                            room_rt60_s=rt60_s, crossmodal=MODES[mode], snapshot_times_s=())
-    return run_experiment(cfg, root / f"{ears}_{rt60_s}_{mode}_{seed}".replace(" ", "_"), figures=False)
+    res = run_experiment(cfg, root / f"{ears}_{rt60_s}_{mode}_{seed}".replace(" ", "_"), figures=False)
+    if res.interrupted:  # a part-run would enter the table as if whole
+        raise SystemExit(f"the {mode} run of seed {seed} was interrupted ({res.interrupted_by}): no table")
+    return res
 
 
 def _first_fit_time(res: ExperimentResult) -> float:
