@@ -53,6 +53,7 @@ import numpy as np
 
 from bvm.audition import AdaptationConfig
 from bvm.experiment import ExperimentConfig, ExperimentResult, run_experiment
+from bvm.experiment.runner import error_summary
 from bvm.loop import CrossModalConfig
 
 QUICK = os.environ.get("BVM_BENCH_QUICK", "") not in ("", "0")
@@ -100,12 +101,17 @@ def _first_fit_time(res: ExperimentResult) -> float:
 
 def _window(blocks: list[dict], t0: float) -> dict[str, dict]:
     """Heard error summaries of the scored blocks at or after ``t0`` (s), as ``crossmodal_scores`` gives them."""
-    out = {}
-    for part in ("all", "front"):
-        e = np.array([b["error_deg"] for b in blocks if b["t_s"] >= t0 and (part == "all" or b["front"])])
-        out[part] = ({"median_abs_deg": float(np.median(np.abs(e))), "bias_deg": float(np.median(e)), "n": int(e.size)}
-                     if e.size else {"median_abs_deg": None, "bias_deg": None, "n": 0})
-    return out
+    late = [b for b in blocks if b["t_s"] >= t0]
+    return {"all": error_summary([b["error_deg"] for b in late]),
+            "front": error_summary([b["error_deg"] for b in late if b["front"]])}
+
+
+def _means(rows: list[tuple], column: int, mode: str, part: str) -> tuple[float, float]:
+    """Mean over the seeds of ``mode``'s rows of the heard error and of the bias in ``rows[column][part]``."""
+    got = [r[column][part] for r in rows if r[1] == mode and r[column][part]["n"]]
+    if not got:
+        return float("nan"), float("nan")
+    return float(np.mean([g["median_abs_deg"] for g in got])), float(np.mean([g["bias_deg"] for g in got]))
 
 
 def _fmt(x: float | None, spec: str = ".2f") -> str:
@@ -158,19 +164,14 @@ def _table(head: str, ears: str, rt60_s: float, duration_s: float, modes: tuple[
     means = {}
     for mode in modes:
         for part in ("front", "all"):
-            v = [r[3][part]["median_abs_deg"] for r in rows if r[1] == mode and r[3][part]["n"]]
-            b = [r[3][part]["bias_deg"] for r in rows if r[1] == mode and r[3][part]["n"]]
-            means[mode, part] = float(np.mean(v)) if v else float("nan")
+            means[mode, part], bias = _means(rows, 3, mode, part)
             print(f"{mode}, {part}: mean over seeds of the heard error {means[mode, part]:.2f} deg, "
-                  f"of the bias {np.mean(b) if b else float('nan'):+.2f} deg")
+                  f"of the bias {bias:+.2f} deg")
     for mode in modes:
         for part in ("front", "all"):
-            v = [r[4][part]["median_abs_deg"] for r in rows if r[1] == mode and r[4][part]["n"]]
-            b = [r[4][part]["bias_deg"] for r in rows if r[1] == mode and r[4][part]["n"]]
-            means[mode, "paired", part] = float(np.mean(v)) if v else float("nan")
+            means[mode, "paired", part], bias = _means(rows, 4, mode, part)
             what = "control in the fitted runs' window" if mode == "control" else f"{mode}, its blocks unadapted"
-            print(f"{what}, {part}: mean heard error {means[mode, 'paired', part]:.2f} deg, "
-                  f"bias {np.mean(b) if b else float('nan'):+.2f} deg")
+            print(f"{what}, {part}: mean heard error {means[mode, 'paired', part]:.2f} deg, bias {bias:+.2f} deg")
     for mode in modes[1:]:
         c, p = ("control", "paired"), (mode, "paired")
         print(f"ratio {mode} / control, heard error: front {means[mode, 'front'] / means['control', 'front']:.2f}, "

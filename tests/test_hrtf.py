@@ -69,6 +69,17 @@ def test_nearest_and_interpolate(qu):
     assert np.linalg.norm(mid - 0.5 * (a + b)) < 0.2 * np.linalg.norm(a)
 
 
+def test_nearest_indices_agree_with_nearest_index(mit):
+    rng = np.random.default_rng(11)
+    th, ph = rng.uniform(-math.pi, math.pi, 300), rng.uniform(-1.4, 1.4, 300)
+    d = np.stack([np.cos(ph) * np.sin(th), -np.sin(ph), np.cos(ph) * np.cos(th)], axis=1)  # project frame
+    assert list(mit.nearest_indices(d)) == [mit.nearest_index(float(a), float(b)) for a, b in zip(th, ph)]
+    with pytest.raises(ValueError, match="unit vectors"):
+        mit.nearest_indices(np.array([[0.0, math.nan, 1.0]]))
+    with pytest.raises(ValueError, match="unit vectors"):
+        mit.nearest_indices(np.zeros(3))
+
+
 def test_ssr_wav_layout_and_bad_input(fabian, tmp_path):
     from scipy.io import wavfile
 

@@ -34,7 +34,7 @@ from bvm.hrtf import HRIRSet
 from bvm.hrtf.sphere import SPEED_OF_SOUND_M_S
 
 __all__ = ["Room", "ImageSources", "image_sources", "diffuse_tail", "random_room", "binaural_room_ir",
-           "ISM_MAX_ORDER", "TAIL_DIRECTIONS"]
+           "ISM_MAX_ORDER", "TAIL_DIRECTIONS", "TAIL_RT60S"]
 
 #: Reflection order of the image-source part.
 ISM_MAX_ORDER = 12
@@ -45,7 +45,7 @@ _LN_1E6 = math.log(1e6)
 #: The tail's level is matched on the image-source energy in this window before the mixing time, s.
 _MATCH_WINDOW_S = 0.02
 #: The response is cut where the tail is 60 dB down, times this.
-_TAIL_RT60S = 1.0
+TAIL_RT60S = 1.0
 #: Sample rate handed to pyroomacoustics for the image positions (which do not depend on it), Hz.
 _ISM_FS_HZ = 16000
 #: Listener and source keep this far from every wall, metres.
@@ -95,14 +95,6 @@ def random_room(rng: np.random.Generator, *, rt60_s: float, theta: float, phi: f
         if np.all(src > lo) and np.all(src < np.asarray(size) - lo):
             return room
     raise ValueError(f"no room in {size_range_m} holds a source {distance_m} m away: reduce distance_m")
-
-
-def _nearest(hrirs: HRIRSet, d_head: NDArray[np.float64]) -> NDArray[np.intp]:
-    """Nearest measured direction of each head-frame unit vector ``(n, 3)``."""
-    from bvm.geometry import angles_to_direction
-
-    dirs = angles_to_direction(hrirs.azimuth, hrirs.elevation)
-    return np.argmax(d_head @ dirs.T, axis=1)
 
 
 @dataclass(frozen=True)
@@ -190,9 +182,9 @@ def binaural_room_ir(hrirs: HRIRSet, room: Room, *, theta: float, phi: float, di
     r, amp, t_mix = img.distance_m, img.amplitude, img.mixing_time_s
     keep = img.early()
     d_head = (img.vectors_m[keep] / r[keep, None]) @ room.head_axes().T
-    idx = _nearest(hrirs, d_head)
+    idx = hrirs.nearest_indices(d_head)
     delay = np.rint(r[keep] / c * fs).astype(np.intp)
-    n_tail = int(math.ceil(_TAIL_RT60S * room.rt60_s * fs))
+    n_tail = int(math.ceil(TAIL_RT60S * room.rt60_s * fs))
     n = int(delay.max()) + hrirs.n_taps + n_tail
     h = np.zeros((2, n))
     taps = np.arange(hrirs.n_taps)
@@ -201,7 +193,7 @@ def binaural_room_ir(hrirs: HRIRSet, room: Room, *, theta: float, phi: float, di
     # diffuse tail (Polack) from t_mix on
     i0 = int(round(t_mix * fs))
     u, env, white = diffuse_tail(img, room.rt60_s, fs, n - i0, rng)
-    tail_idx = _nearest(hrirs, u)
+    tail_idx = hrirs.nearest_indices(u)
     # normalise each direction's HRIR energy (mean over ears) so the tail carries the omni energy
     e_dir = np.mean(np.sum(hrirs.ir[tail_idx] ** 2, axis=-1), axis=-1)
     noise = env * white / np.sqrt(TAIL_DIRECTIONS * e_dir)[:, None]

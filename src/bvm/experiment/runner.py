@@ -536,7 +536,7 @@ HEARD_TALKER_DEG = 45.0
 FRONT_DEG = 30.0
 
 
-def _error_summary(err: list[float]) -> dict[str, Any]:
+def error_summary(err: list[float]) -> dict[str, Any]:
     """Median absolute error, median (the bias) and count of signed azimuth errors, degrees."""
     e = np.asarray(err, dtype=np.float64)
     return {"median_abs_deg": float(np.median(np.abs(e))) if e.size else None,
@@ -551,7 +551,7 @@ def crossmodal_scores(adapter: CrossModalAdapter, heard_truth: list[tuple[float,
     (``heard_truth``: per step, its time, every talker's head-frame azimuth and whether it
     sounds) and to the nearest sounding talker; blocks with none within :data:`HEARD_TALKER_DEG`
     are left out (other sounds). Errors are azimuth differences (heard - true), degrees,
-    summarised by :func:`_error_summary`: the heard azimuth (through the model in use at the time)
+    summarised by :func:`error_summary`: the heard azimuth (through the model in use at the time)
     before the first fit and after it, for every talker direction and for talkers within
     :data:`FRONT_DEG` of the front; the same blocks after the first fit heard through the base
     model (``unadapted_after_first_fit``: the paired comparison); and the visual labels the adapter
@@ -586,10 +586,10 @@ def crossmodal_scores(adapter: CrossModalAdapter, heard_truth: list[tuple[float,
             label_err.append(math.degrees(math.remainder(b.label_azimuth_rad - talkers[i], 2 * math.pi)))
     return {
         **adapter.summary(),
-        "label_error": _error_summary(label_err),
-        "heard_before_first_fit": {w: _error_summary(v) for w, v in heard["before"].items()},
-        "heard_after_first_fit": {w: _error_summary(v) for w, v in heard["after"].items()},
-        "unadapted_after_first_fit": {w: _error_summary(v) for w, v in heard["unadapted"].items()},
+        "label_error": error_summary(label_err),
+        "heard_before_first_fit": {w: error_summary(v) for w, v in heard["before"].items()},
+        "heard_after_first_fit": {w: error_summary(v) for w, v in heard["after"].items()},
+        "unadapted_after_first_fit": {w: error_summary(v) for w, v in heard["unadapted"].items()},
         "heard_blocks": scored,
     }
 

@@ -104,6 +104,13 @@ class HRIRSet:
         """Index of the measured direction closest (great-circle) to head-frame ``(theta, phi)`` rad."""
         return int(np.argmax(self._cosines(theta, phi)))
 
+    def nearest_indices(self, directions: NDArray[np.float64]) -> NDArray[np.intp]:
+        """Index of the measured direction closest to each head-frame unit vector ``(n, 3)``."""
+        d = np.asarray(directions, dtype=np.float64)
+        if d.ndim != 2 or d.shape[1] != 3 or not np.all(np.isfinite(d)):
+            raise ValueError(f"directions must be finite unit vectors (n, 3), got shape {d.shape}")
+        return np.argmax(d @ self._dirs.T, axis=1)  # type: ignore[attr-defined]
+
     def nearest(self, theta: float, phi: float) -> NDArray[np.float64]:
         """``(2, n_taps)`` HRIR of the measured direction nearest to ``(theta, phi)`` (radians)."""
         return self.ir[self.nearest_index(theta, phi)]

@@ -173,7 +173,6 @@ class MeasuredHrirs(_SpectrumCache):
     def __init__(self, hrirs, fs_hz: int) -> None:  # noqa: ANN001 - bvm.hrtf.HRIRSet
         super().__init__()
         self._set, self.fs_hz = hrirs, fs_hz
-        self._dirs = angles_to_direction(hrirs.azimuth, hrirs.elevation)  # (n_dirs, 3) unit vectors
         self.n_taps = int(math.ceil(hrirs.n_taps * fs_hz / hrirs.fs_hz))
         self._impulse = np.zeros(self.n_taps)
         self._impulse[0] = 1.0
@@ -187,9 +186,7 @@ class MeasuredHrirs(_SpectrumCache):
         return (self._set.nearest_index(theta, phi), int(round(distance_m * 100.0)))
 
     def keys(self, theta: NDArray[np.float64], phi: NDArray[np.float64], distance_m: float) -> list[tuple]:
-        if not (np.all(np.isfinite(theta)) and np.all(np.isfinite(phi))):
-            raise ValueError("directions must be finite")
-        nearest = np.argmax(angles_to_direction(theta, phi) @ self._dirs.T, axis=1)
+        nearest = self._set.nearest_indices(np.atleast_2d(angles_to_direction(theta, phi)))
         cm = int(round(distance_m * 100.0))
         return [(int(i), cm) for i in nearest]
 

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import fft as sp_fft
 
-from bvm.audition.rooms import TAIL_DIRECTIONS, ImageSources, diffuse_tail, image_sources
+from bvm.audition.rooms import TAIL_DIRECTIONS, TAIL_RT60S, ImageSources, diffuse_tail, image_sources
 from bvm.geometry import direction_to_angles
 from bvm.hrtf.sphere import SPEED_OF_SOUND_M_S
 from bvm.sim.config import MAX_RT60_S
@@ -53,8 +53,6 @@ EARLY_ORDER = 4
 POSE_STEP_DEG = 2.0
 #: ... or when the source moves by this in the room, metres.
 POSITION_STEP_M = 0.05
-#: The tail is cut where it is 60 dB down (one RT60 after the mixing time).
-_TAIL_RT60S = 1.0
 #: Level reference distance of the simulated ears, metres (``bvm.sim.ears``).
 _REF_DISTANCE_M = 1.0
 #: Most room responses' spectra kept before the cache is cleared (each about 0.3 MB at 44.1 kHz).
@@ -84,7 +82,7 @@ class RoomReverberation:
         self._corner = np.asarray(room.center_m) - 0.5 * np.asarray(room.size_m)
         t_mix = ImageSources.mixing_time(room.size_m, EARLY_ORDER)
         #: Samples of every room response (its early part, the tail and an HRIR's length).
-        self.n_samples = int(math.ceil((t_mix + _TAIL_RT60S * self.rt60_s) * fs_hz)) + hrirs.n_taps
+        self.n_samples = int(math.ceil((t_mix + TAIL_RT60S * self.rt60_s) * fs_hz)) + hrirs.n_taps
         self._sources: dict[tuple, tuple[ImageSources, NDArray[np.float64]]] = {}
         self._spectra: dict[tuple, NDArray[np.complex128]] = {}
         self._g: dict[tuple, NDArray[np.float64]] = {}  # the reflections' HRIRs by their key, at any pose
