@@ -41,7 +41,8 @@ def _run(root: Path, name: str, duration_s: float, bag: Path | None) -> tuple[fl
     cfg = ExperimentConfig(duration_s=duration_s)
     rec = SimRecorder(bag) if bag is not None else None
     t0, c0 = time.perf_counter(), time.process_time()
-    run_experiment(cfg, root / name, figures=False, recorder=rec)
+    if run_experiment(cfg, root / name, figures=False, recorder=rec).interrupted:  # a part-run's rate is no rate
+        raise SystemExit(f"the {name} run was interrupted: no table")
     return time.perf_counter() - t0, time.process_time() - c0, rec.seconds if rec is not None else 0.0
 
 

@@ -133,8 +133,10 @@ def _bench_loop(spec: GridSpec, *, cold: bool = False, explain_away: str = "visi
         vision=ReplaySource(vis, clock=clock), audition=ReplaySource(aud, clock=clock),
         head=_Head(), clock=clock, exploration=ExplorationConfig(),
     )
-    loop.run(N_WARMUP)
-    res = loop.run(N_STEPS)
+    for n in (N_WARMUP, N_STEPS):
+        res = loop.run(n)
+        if res.interrupted:  # a part-run's medians would enter the table as if whole
+            raise SystemExit("the loop benchmark was interrupted: no table")
     out = {s: statistics.median(getattr(d.timings, s) for d in res.diagnostics) for s in STAGES}
     out["overhead"] = statistics.median(d.timings.overhead_s for d in res.diagnostics)
     out["total"] = statistics.median(d.timings.total_s for d in res.diagnostics)

@@ -119,6 +119,8 @@ def main() -> None:
                 for seed in SEEDS:
                     cfg = ExperimentConfig(modality=mod, duration_s=DURATION_S, seed=seed, grid=GRID, equations=eq)
                     res = run_experiment(cfg, Path(tmp) / f"{eq}_{mod}_{seed}", figures=False)
+                    if res.interrupted:  # a part-run's scores would enter the table as if whole
+                        raise SystemExit(f"the {eq} {mod} run of seed {seed} was interrupted ({res.interrupted_by})")
                     results.setdefault((eq, mod), []).append(res.metrics)
     print("\n| score | modality | bvm | printed equations (baseline) | target |\n|---|---|---|---|---|")
     for score in SCORES:

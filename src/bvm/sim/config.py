@@ -57,6 +57,8 @@ DEFAULT_LENS_FOCAL_M = 4.5e-3
 HRTF_CHOICES = ("qu_kemar_3m", "mit_kemar", "sphere", "fabian")
 #: Longest reverberation time the simulated ears render, seconds (they keep 2 s of history).
 MAX_RT60_S = 1.5
+#: Distance of the simulated ears' level calibration (the ``level_db_spl`` reference), metres.
+REF_DISTANCE_M = 1.0
 
 
 def _check_positive(obj: Any, *names: str) -> None:

@@ -36,7 +36,7 @@ from scipy.io import wavfile
 
 from bvm.datasets import data_path
 from bvm.geometry import angles_to_direction, direction_to_angles
-from bvm.sim.config import EarConfig
+from bvm.sim.config import REF_DISTANCE_M, EarConfig
 from bvm.sim.reverberation import RoomReverberation
 from bvm.sim.scenario import SourceSpec
 from bvm.sim.scene import Room
@@ -51,8 +51,6 @@ CHUNK_S = 0.02
 _CACHE_MAX = 4096
 #: Distance step of the sphere model's tables, metres.
 _SPHERE_DIST_STEP_M = 0.05
-#: Distance of the level calibration (the ``level_db_spl`` reference), metres.
-_REF_DISTANCE_M = 1.0
 #: Placeholder measurement distance of the FABIAN set (SSR's format stores none), metres.
 FABIAN_DISTANCE_M = 2.0
 #: Seconds of rendered audio kept for ``EarRenderer.block`` windows reaching into the past.
@@ -178,7 +176,7 @@ class MeasuredHrirs(_SpectrumCache):
         self._impulse[0] = 1.0
         self._cache: dict[tuple[int, int], NDArray[np.float64]] = {}
         self.gain = 1.0
-        h = self.hrir(0.0, 0.0, _REF_DISTANCE_M)
+        h = self.hrir(0.0, 0.0, REF_DISTANCE_M)
         self.gain = 1.0 / math.sqrt(float(np.mean(np.sum(h * h, axis=1))))
         self._cache.clear()
 

@@ -38,7 +38,7 @@ from scipy import fft as sp_fft
 from bvm.audition.rooms import TAIL_DIRECTIONS, TAIL_RT60S, ImageSources, diffuse_tail, image_sources
 from bvm.geometry import direction_to_angles
 from bvm.hrtf.sphere import SPEED_OF_SOUND_M_S
-from bvm.sim.config import MAX_RT60_S
+from bvm.sim.config import MAX_RT60_S, REF_DISTANCE_M
 from bvm.sim.scene import Room
 
 if TYPE_CHECKING:
@@ -53,8 +53,6 @@ EARLY_ORDER = 4
 POSE_STEP_DEG = 2.0
 #: ... or when the source moves by this in the room, metres.
 POSITION_STEP_M = 0.05
-#: Level reference distance of the simulated ears, metres (``bvm.sim.ears``).
-_REF_DISTANCE_M = 1.0
 #: Most room responses' spectra kept before the cache is cleared (each about 0.3 MB at 44.1 kHz).
 _CACHE_MAX = 256
 #: Most reflection HRIRs kept before that cache is cleared.
@@ -127,7 +125,7 @@ class RoomReverberation:
         n_t = white.shape[1] + n_taps - 1
         n_fft = sp_fft.next_fast_len(n_t, real=True)
         spec = sp_fft.rfft(noise, n_fft)[:, None, :] * sp_fft.rfft(G, n_fft)  # (J, 2, f)
-        level = 4.0 * math.pi * r0 * (_REF_DISTANCE_M / r0)  # omni units -> the direct path's free-field level
+        level = 4.0 * math.pi * r0 * (REF_DISTANCE_M / r0)  # omni units -> the direct path's free-field level
         h = np.zeros((2, self.n_samples))
         h[:, i0: i0 + n_t] = level * sp_fft.irfft(spec.sum(axis=0), n_fft)[:, :n_t]
         return h
