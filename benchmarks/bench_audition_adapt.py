@@ -30,8 +30,10 @@ from bvm.audition.gcc import gcc_phat
 LABEL_FOV_DEG = 30.0
 #: Labelled blocks (0.5 s each) the adaptation is fitted on; the first ``k`` of one draw (24 alone when quick).
 LABEL_COUNTS = (24,) if b.QUICK else (8, 24)
-#: The adaptations compared: midline offset and ITD scale (the library default), offset alone.
-ADAPTATIONS = {"offset + ITD scale": AdaptationConfig(), "offset only": AdaptationConfig(n_itd_scales=1)}
+#: The adaptations compared: midline offset and ITD scale (the library default), offset alone, and the
+#: scale only where the labels' evidence asks for it (``itd_scale_choice="evidence"``).
+ADAPTATIONS = {"offset + ITD scale": AdaptationConfig(), "offset only": AdaptationConfig(n_itd_scales=1),
+               "scale by evidence": AdaptationConfig(itd_scale_choice="evidence")}
 #: Conditions (RT60 s, 0 = anechoic; SNR dB) of the labelled blocks and test trials (10 dB left out when quick).
 CONDITIONS = ((0.0, 30.0), (0.3, 30.0)) if b.QUICK else ((0.0, 30.0), (0.0, 10.0), (0.3, 30.0))
 
@@ -101,7 +103,8 @@ def run() -> tuple[list[tuple], list[tuple]]:
                 fits.append((name, rt60, snr, f"{label}, {k}", ad, both, off[1], t_fit))
                 print(f"  (progress) {name} RT60 {rt60} SNR {snr} {label}, {k} labels: offset "
                       f"{math.degrees(ad.offset_rad):+.2f} +- {math.degrees(ad.offset_sd_rad):.2f} deg, ITD scale "
-                      f"{ad.itd_scale:.3f} +- {ad.itd_scale_sd:.3f}, gain {ad.log_score_gain:.2f} nats/block; "
+                      f"{ad.itd_scale:.3f} +- {ad.itd_scale_sd:.3f}, gain {ad.log_score_gain:.2f} nats/block, "
+                      f"log evidence ratio {ad.log_evidence_ratio:+.2f} nats; "
                       f"peer radius {100 * both[0]:.2f} cm, offset {math.degrees(both[1]):+.2f} deg (radius kept: "
                       f"{math.degrees(off[1]):+.2f} deg); fit {t_fit:.1f} s", flush=True)
             res = {v: ([], [], [], [], []) for v in variants}
@@ -133,12 +136,12 @@ def main() -> None:
           f"{LABEL_COUNTS} labelled 0.5 s blocks; {ADAPTATIONS}")
     rows, fits = run()
     print("\n| test head | RT60 s | SNR dB | adaptation, labels | midline offset deg (sd) | ITD scale (sd) | "
-          "log-score gain nats/block | peer radius cm, offset deg | peer offset, radius kept, deg | fit s |\n"
-          "|---|---|---|---|---|---|---|---|---|---|")
+          "log-score gain nats/block | log evidence ratio nats | peer radius cm, offset deg | peer offset, radius kept, deg "
+          "| fit s |\n|---|---|---|---|---|---|---|---|---|---|---|")
     for name, rt60, snr, k, ad, (r_k, d_k), d_o, t_fit in fits:
         print(f"| {name} | {rt60:.1f} | {snr:.0f} | {k} | {math.degrees(ad.offset_rad):+.2f} "
               f"({math.degrees(ad.offset_sd_rad):.2f}) | {ad.itd_scale:.3f} ({ad.itd_scale_sd:.3f}) | "
-              f"{ad.log_score_gain:.2f} | {100 * r_k:.2f}, {math.degrees(d_k):+.2f} | {math.degrees(d_o):+.2f} | "
+              f"{ad.log_score_gain:.2f} | {ad.log_evidence_ratio:+.2f} | {100 * r_k:.2f}, {math.degrees(d_k):+.2f} | {math.degrees(d_o):+.2f} | "
               f"{t_fit:.1f} |")
     print("\n| test head | RT60 s | SNR dB | model | median az err deg | p90 az err deg | front-back % | "
           "median lateral err deg | peer lateral deg (GCC-PHAT + Woodworth; radius and offset fitted on the same "

@@ -5,15 +5,20 @@ Run: ``python benchmarks/bench_crossmodal.py`` (``BVM_BENCH_QUICK=1``: one seed,
 The simulated robot hears through FABIAN's measured head-related impulse responses (TU Berlin's
 head-and-torso simulator, never calibrated on: data/SOURCES.md), while its binaural model is the
 one calibrated on the QU KEMAR head (the shipped model). ``single_speaker``, fused, 90 s per run,
-the loop as it runs by default. Three runs per seed, the same seeds for all:
+the loop as it runs by default. Four runs per seed, the same seeds for all:
 
 - **control**: the adapter collects the visual labels but never fits (``min_labels`` out of
   reach), so the loop hears through the model as calibrated: the baseline, measured in the
   same run of the benchmark;
-- **adapted**: the default :class:`bvm.loop.CrossModalConfig` (first fit after 12 labelled
-  blocks, then every 12; the midline and the ITD scale);
+- **adapted**: :class:`bvm.loop.CrossModalConfig` (first fit after 12 labelled blocks, then
+  every 12) fitting the midline and the ITD scale (``adaptation=AdaptationConfig()``), the
+  loop's default until audition10;
 - **offset only**: the same, fitting the midline alone (``AdaptationConfig(n_itd_scales=1)``),
-  a variant reported beside the default, added after the default's first run.
+  a variant reported beside it, added after its first run; the loop's default since audition10
+  (:data:`bvm.loop.crossmodal.LOOP_ADAPTATION`, chosen on the calibration head's runs);
+- **scale by evidence**: the same, fitting the ITD scale only where the labels' marginal
+  likelihood with it beats that of the midline alone (``AdaptationConfig(itd_scale_choice=
+  "evidence")``, added in audition10).
 
 Scored against the simulator's ground truth (:func:`bvm.experiment.runner.crossmodal_scores`):
 the visual labels' error, and the heard azimuth's error (median |heard - true|) and bias
@@ -35,11 +40,12 @@ Then FABIAN again with the scene's 6 x 3 x 6 m room made reverberant, RT60 0.3 s
 labelled blocks then carry the room's reflections, which pulled the fitted ITD scale in on the
 offline benchmark (docs/audition-benchmark.md, audition7); and the calibration head in that room,
 where whatever the fit learns is the room's. Their runs last twice as long (see
-:data:`CONDITIONS`). ``BVM_BENCH_XM_CONDITIONS=3,4`` runs those tables alone.
+:data:`CONDITIONS`). ``BVM_BENCH_XM_CONDITIONS=3,4`` runs those tables alone;
+``BVM_BENCH_XM_MODES="scale by evidence"`` runs the control and the modes named (comma-separated).
 
 Nothing was tuned on these runs: the adapter's options were set before the first run of this
 benchmark, from the scenario's geometry (the talker's width, the camera's field of view). The full
-run takes 70-80 minutes on two cores (the room tables alone about 50).
+run takes about 2 hours on two cores (the room tables alone about 75 minutes).
 """
 
 from __future__ import annotations
@@ -61,22 +67,26 @@ SEEDS = (0,) if QUICK else (0, 1, 2)
 DURATION_S = 45.0 if QUICK else 90.0
 #: The control: labels collected, never fitted.
 NEVER = 10**9
-MODES = {"control": CrossModalConfig(min_labels=NEVER, max_labels=NEVER), "adapted": CrossModalConfig(),
-         "offset only": CrossModalConfig(adaptation=AdaptationConfig(n_itd_scales=1))}
+MODES = {"control": CrossModalConfig(min_labels=NEVER, max_labels=NEVER),
+         "adapted": CrossModalConfig(adaptation=AdaptationConfig()),
+         "offset only": CrossModalConfig(adaptation=AdaptationConfig(n_itd_scales=1)),
+         "scale by evidence": CrossModalConfig(adaptation=AdaptationConfig(itd_scale_choice="evidence"))}
 
 
 #: The robot's ears and room: FABIAN (a head the model was not calibrated on), anechoic; the
-#: calibration head itself (what adapting costs or buys where the model already fits the head; not
-#: the offset-only variant); FABIAN in the scene's room made reverberant (added after the first two).
+#: calibration head itself (what adapting costs or buys where the model already fits the head);
+#: FABIAN in the scene's room made reverberant (added after the first two), and the calibration head there.
 #: Per condition: ears, RT60 (s), run length (s), runs. The room's runs are twice as long: in 90 s
 #: its seed-0 run labelled 11 blocks, one short of the first fit (the room refuses more blocks as
 #: undetected, and the head looks at the talker less often).
 CONDITIONS = {"FABIAN": ("fabian", 0.0, DURATION_S, tuple(MODES)),
-              "QU KEMAR (calibration head)": ("qu_kemar_3m", 0.0, DURATION_S, ("control", "adapted")),
+              "QU KEMAR (calibration head)": ("qu_kemar_3m", 0.0, DURATION_S, tuple(MODES)),
               "FABIAN, room RT60 0.3 s": ("fabian", 0.3, 2.0 * DURATION_S, tuple(MODES)),
               "QU KEMAR (calibration head), room RT60 0.3 s": ("qu_kemar_3m", 0.3, 2.0 * DURATION_S, tuple(MODES))}
 #: ``BVM_BENCH_XM_CONDITIONS``: a comma-separated subset of the table numbers (1-based), e.g. "3".
 _PICK = os.environ.get("BVM_BENCH_XM_CONDITIONS", "")
+#: ``BVM_BENCH_XM_MODES``: the runs besides the control, comma-separated names of :data:`MODES` (all when empty).
+_PICK_MODES = tuple(m.strip() for m in os.environ.get("BVM_BENCH_XM_MODES", "").split(",") if m.strip())
 
 
 def _run(ears: str, rt60_s: float, duration_s: float, mode: str, seed: int, root: Path) -> ExperimentResult:
@@ -121,9 +131,13 @@ def _fmt(x: float | None, spec: str = ".2f") -> str:
 def main() -> None:
     t0 = time.perf_counter()
     picked = {int(v) for v in _PICK.split(",") if v.strip()} or set(range(1, len(CONDITIONS) + 1))
+    unknown = set(_PICK_MODES) - set(MODES)
+    if unknown:
+        raise SystemExit(f"BVM_BENCH_XM_MODES names unknown runs {sorted(unknown)}; allowed: {list(MODES)}")
     for i, (head, (ears, rt60_s, duration_s, modes)) in enumerate(CONDITIONS.items(), start=1):
         if i in picked:
-            _table(head, ears, rt60_s, duration_s, modes)
+            _table(head, ears, rt60_s, duration_s,
+                   tuple(m for m in modes if m == "control" or not _PICK_MODES or m in _PICK_MODES))
     print(f"({(time.perf_counter() - t0) / 60:.1f} min)")
 
 
@@ -146,7 +160,7 @@ def _table(head: str, ears: str, rt60_s: float, duration_s: float, modes: tuple[
                              m["occupancy_scores"]["surface_recall"], m["occupancy_scores"]["precision"]))
     print(f"\n{head} ears, QU KEMAR model, single_speaker fused, {duration_s:g} s x {len(SEEDS)} seeds")
     print("| seed | run | detected / visual labels / labelled | label error median / bias (deg) | fits "
-          "| last midline (deg) / ITD scale | front: heard error / bias (n) | all: heard error / bias (n) "
+          "| last midline (deg) / ITD scale (log evidence ratio, nats) | front: heard error / bias (n) | all: heard error / bias (n) "
           "| control: in the fitted runs' window; fitted: the same blocks unadapted; front / all (n) "
           "| map: span / surface recall / precision |")
     print("|---|---|---|---|---|---|---|---|---|---|")
@@ -158,6 +172,7 @@ def _table(head: str, ears: str, rt60_s: float, duration_s: float, modes: tuple[
               f"| {_fmt(le['median_abs_deg'])} / {_fmt(le['bias_deg'])} "
               f"| {len(a['fits'])} | {_fmt(fit['offset_deg'] if fit else None)} / "
               f"{_fmt(fit['itd_scale'] if fit else None, '.3f')} "
+              f"({_fmt(fit['log_evidence_ratio_nats'] if fit else None, '+.2f')}) "
               f"| {_fmt(f['median_abs_deg'])} / {_fmt(f['bias_deg'], '+.2f')} ({f['n']}) "
               f"| {_fmt(al['median_abs_deg'])} / {_fmt(al['bias_deg'], '+.2f')} ({al['n']}) "
               f"| {win} | {span:.3f} / {recall:.3f} / {precision:.3f} |")

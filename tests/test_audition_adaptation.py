@@ -150,6 +150,80 @@ def test_fit_recovers_a_known_midline_and_itd_scale():
     assert abs(math.degrees(fit0.offset_rad)) <= 1.0 and abs(fit0.itd_scale - 1.0) <= 0.04, fit0
 
 
+def _reference_log_evidence(m: BinauralSensorModel, cues, labels, config: AdaptationConfig, scales) -> float:
+    """log sum_{delta, s} p(delta) p(s) prod_b P(Z_b | label_b; delta, s) / B(Z_b), written out: every
+    grid point's model adapted whole (``adapt_model``) and read at the label's wrapped-normal
+    neighbourhood on its own table, the priors normalised over the grid points."""
+    offsets = config.offsets_rad()
+    label_sd, eps = math.radians(config.label_sd_deg), config.outlier_probability
+    p_off = np.exp(-0.5 * (offsets / math.radians(config.offset_prior_sd_deg)) ** 2)
+    p_s = np.exp(-0.5 * (np.log(scales) / config.itd_scale_prior_sd) ** 2)
+    p_off, p_s = p_off / p_off.sum(), p_s / p_s.sum()
+    total = 0.0
+    for s, ps in zip(scales, p_s):
+        for d, pd in zip(offsets, p_off):
+            a = adapt_model(m, offset_rad=float(d), itd_scale=float(s))
+            like = 1.0
+            for c, lab in zip(cues, labels):
+                lr = a.log_ratio_table(c)[0]  # (n_az, n_dist)
+                ratio_dir = np.exp(lr).mean(axis=1)  # the distance uniform
+                diff = np.angle(np.exp(1j * (a.azimuth - lab)))
+                w = np.exp(-0.5 * (diff / label_sd) ** 2)
+                like *= (1.0 - eps) * float(w @ ratio_dir / w.sum()) + eps
+            total += ps * pd * like
+    return math.log(total)
+
+
+def test_evidence_of_the_itd_scale_against_the_written_out_marginal_likelihoods():
+    """The log evidence ratio of :func:`fit_adaptation` equals ``log E_s - log E_1`` summed directly
+    over a small grid whose offsets are whole table steps (there the warp is exact), to within the
+    label kernel's truncation at 4 sds."""
+    m = _synthetic_model()
+    config = AdaptationConfig(max_offset_deg=6.0, offset_step_deg=2.0, n_itd_scales=5, max_itd_scale=1.2)
+    truth = adapt_model(m, offset_rad=math.radians(-4.0), itd_scale=1.1)
+    labels = np.radians([-24.0, -10.0, 2.0, 14.0, 26.0])
+    cues = []
+    for th in labels:
+        j = int(np.argmin(np.abs(np.angle(np.exp(1j * (th - truth.azimuth))))))
+        cues.append(_cues(truth.itd_mean_s[0, j] + 15e-6, truth.ild_mean_db[0, j, 0] - 0.4))
+    fit = fit_adaptation(m, cues, labels, config=config)
+    ref = (_reference_log_evidence(m, cues, labels, config, config.itd_scales())
+           - _reference_log_evidence(m, cues, labels, config, np.ones(1)))
+    assert abs(fit.log_evidence_ratio - ref) <= 1e-3, (fit.log_evidence_ratio, ref)
+    assert fit.scale_fitted  # "always", the default, whatever the evidence
+    only = fit_adaptation(m, cues, labels, config=dataclasses.replace(config, n_itd_scales=1))
+    assert only.log_evidence_ratio == 0.0 and not only.scale_fitted and only.itd_scale == 1.0
+
+
+def test_the_scale_is_fitted_only_where_the_labels_ask_for_it():
+    """``itd_scale_choice="evidence"``: blocks of a head 12 % larger buy the scale (near the truth);
+    blocks of the calibrated head itself, and a few blocks of any head, do not (the fit is then the
+    offset-only fit, exactly): the scale's prior mass the labels leave unused counts against it."""
+    m = _synthetic_model()
+    rng = np.random.default_rng(8)
+
+    def blocks(head, n):
+        th = np.radians(rng.uniform(-30.0, 30.0, n))
+        out = []
+        for a in th:
+            j, k = int(np.argmin(np.abs(np.angle(np.exp(1j * (a - head.azimuth)))))), int(rng.integers(2))
+            out.append(_cues(rng.normal(head.itd_mean_s[0, j], head.itd_sd_s[0, j]),
+                             rng.normal(head.ild_mean_db[0, j, k], head.ild_sd_db[0, j, k])))
+        return out, th
+
+    evidence = AdaptationConfig(itd_scale_choice="evidence")
+    large, th = blocks(adapt_model(m, offset_rad=math.radians(3.0), itd_scale=1.12), 60)
+    fit = fit_adaptation(m, large, th, config=evidence)
+    assert fit.scale_fitted and fit.log_evidence_ratio > 2.0 and abs(fit.itd_scale - 1.12) <= 0.05, fit
+    assert fit == fit_adaptation(m, large, th)  # where the scale is fitted, "always" agrees
+    for cues, th in (blocks(m, 60), blocks(adapt_model(m, offset_rad=0.0, itd_scale=1.05), 3)):
+        fit = fit_adaptation(m, cues, th, config=evidence)
+        assert not fit.scale_fitted and fit.log_evidence_ratio < 0 and fit.itd_scale == 1.0, fit
+        only = fit_adaptation(m, cues, th, config=AdaptationConfig(n_itd_scales=1))
+        assert (fit.offset_rad, fit.offset_sd_rad, fit.log_score_gain) == (
+            only.offset_rad, only.offset_sd_rad, only.log_score_gain)
+
+
 def fabian_blocks(model: BinauralSensorModel, degrees, *, block_s: float, rng: np.random.Generator
                   ) -> tuple[list[BinauralCues], list[float]]:
     """One block of a talker (random segments of its active speech) through FABIAN's HRIR nearest
@@ -224,5 +298,7 @@ def test_bad_input_is_refused():
         AdaptationConfig(label_sd_deg=0.0)
     with pytest.raises(ValueError, match="outlier_probability"):
         AdaptationConfig(outlier_probability=0.0)
+    with pytest.raises(ValueError, match="itd_scale_choice must be one of"):
+        AdaptationConfig(itd_scale_choice="auto")
     with pytest.raises(ValueError, match="midline_rad"):
         dataclasses.replace(m, midline_rad=math.nan)

@@ -66,6 +66,14 @@ def test_adapt_audio_cli_fits_a_measured_heads_midline(tmp_path, capsys):
     assert saved["midline_offset_deg"] == info["midline_offset_deg"] and saved["config"]["label_sd_deg"] == 1.0
     model = BinauralSensorModel.load(out)
     assert math.degrees(model.midline_rad) == pytest.approx(info["midline_offset_deg"], abs=1e-3)
+    assert info["itd_scale_fitted"] and saved["config"]["itd_scale_choice"] == "always"
+    by_evidence = tmp_path / "by_evidence.npz"
+    assert main(["adapt-audio", str(labels), "--out", str(by_evidence), "--itd-scale", "evidence", "--no-progress"]) == 0
+    ev = json.loads(capsys.readouterr().out)
+    assert ev["config"]["itd_scale_choice"] == "evidence"
+    assert ev["itd_scale_log_evidence_ratio_nats"] == info["itd_scale_log_evidence_ratio_nats"]  # same labels, grid
+    assert ev["itd_scale_fitted"] == (ev["itd_scale_log_evidence_ratio_nats"] > 0)
+    assert ev["itd_scale_fitted"] or ev["itd_scale"] == 1.0
 
 
 def test_adapt_audio_cli_refuses_bad_input(tmp_path, capsys):

@@ -11,12 +11,13 @@ import numpy as np
 import pytest
 from test_audition_adaptation import _cues, _synthetic_model, fabian_blocks
 
-from bvm.audition import BinauralSensorModel, adapt_model, fit_adaptation
+from bvm.audition import AdaptationConfig, BinauralSensorModel, adapt_model, fit_adaptation
 from bvm.datasets import data_path
 from bvm.experiment import ExperimentConfig, run_experiment
 from bvm.geometry import angles_to_direction, direction_to_angles, head_rotation
 from bvm.grid import GridSpec
 from bvm.loop import CrossModalAdapter, CrossModalConfig, visual_label
+from bvm.loop.crossmodal import LOOP_ADAPTATION
 from bvm.loop.evidence import FREE, UNKNOWN
 
 SPEC = GridSpec(n_rho=6, d_theta_deg=2.0, d_phi_deg=4.0)
@@ -101,11 +102,12 @@ def test_adapter_learns_a_turned_midline_from_visual_labels():
     """Blocks of a head whose midline is turned by -6 deg and whose ITDs are 8 % larger, each with a
     frame that ranges a blob at the source: after ``min_labels`` kept blocks the adapter refits and
     hears through a model near the truth; blocks without a frame, with the blob far from the heard
-    direction (gate) or undetected are not kept; the fit uses the newest ``max_labels`` blocks."""
+    direction (gate) or undetected are not kept; the fit uses the newest ``max_labels`` blocks. (The
+    ITD scale is fitted here, ``AdaptationConfig()``: labels spread over +-25 deg identify it.)"""
     model = _synthetic_model()
     truth = adapt_model(model, offset_rad=math.radians(-6.0), itd_scale=1.08)
     rng = np.random.default_rng(11)
-    cfg = CrossModalConfig(min_labels=40, refit_every=10, max_labels=50)
+    cfg = CrossModalConfig(min_labels=40, refit_every=10, max_labels=50, adaptation=AdaptationConfig())
     adapter = CrossModalAdapter(model, SPEC, config=cfg)
 
     def block(deg: float):
@@ -134,6 +136,11 @@ def test_adapter_learns_a_turned_midline_from_visual_labels():
         adapter.observe(5.0 + 0.1 * i, block(deg), (_frame(deg), IN_VIEW), np.eye(3))
     assert adapter.refit_due()
     assert adapter.refit(7.0).n_blocks == 50
+    kept = np.degrees([b.label_azimuth_rad for b in adapter.blocks if b.kept])
+    spread = adapter.summary()["label_azimuth_deg"]
+    assert kept.size == adapter.n_kept and spread == pytest.approx(dict(zip(("p10", "median", "p90"),
+                                                                np.percentile(kept, (10, 50, 90)))))
+    assert CrossModalAdapter(model, SPEC).summary()["label_azimuth_deg"] is None
     heard_before = [abs(math.degrees(model.localise(block(d))[0]) - d) for d in (-15.0, 0.0, 15.0) for _ in range(5)]
     heard_after = [abs(math.degrees(adapter.model.localise(block(d))[0]) - d) for d in (-15.0, 0.0, 15.0)
                    for _ in range(5)]
@@ -144,6 +151,8 @@ def test_config_round_trip_and_validation():
     cfg = ExperimentConfig(crossmodal=CrossModalConfig(min_labels=6, refit_every=6), ears_hrtf="fabian",
                            audition_head="qu_kemar_3m", room_rt60_s=0.3)
     assert ExperimentConfig.from_dict(cfg.to_dict()) == cfg
+    by_evidence = dataclasses.replace(cfg, crossmodal=CrossModalConfig(adaptation=AdaptationConfig(itd_scale_choice="evidence")))
+    assert ExperimentConfig.from_dict(by_evidence.to_dict()) == by_evidence
     with pytest.raises(ValueError, match="room_rt60_s"):
         ExperimentConfig(room_rt60_s=float("nan"))
     with pytest.raises(ValueError, match="fused"):
@@ -157,7 +166,7 @@ def _oracle_midline_deg() -> float:
     frontal 0.2 s blocks (the loop's length) of a talker, -15..15 deg, 30 dB."""
     model = BinauralSensorModel.load(data_path("calibration", "binaural_qu_kemar_3m.npz"))
     cues, az = fabian_blocks(model, range(-15, 16), block_s=0.2, rng=np.random.default_rng(9))
-    return math.degrees(fit_adaptation(model, cues, az).offset_rad)
+    return math.degrees(fit_adaptation(model, cues, az, config=LOOP_ADAPTATION).offset_rad)  # the loop's fit
 
 
 def test_closed_loop_on_an_unseen_head_learns_its_midline_from_what_the_cameras_see(tmp_path):
@@ -181,6 +190,9 @@ def test_closed_loop_on_an_unseen_head_learns_its_midline_from_what_the_cameras_
     assert abs(after["bias_deg"]) < abs(before["bias_deg"]), (before, after)
     assert sum(d.audio_labels for d in res.diagnostics) == a["n_labelled"]
     assert sum(d.audio_refit for d in res.diagnostics) == len(a["fits"])
+    assert all(not f["scale_fitted"] and f["itd_scale"] == 1.0 for f in a["fits"]), a["fits"]  # the midline alone
+    spread = a["label_azimuth_deg"]
+    assert -30.0 <= spread["p10"] <= spread["median"] <= spread["p90"] <= 30.0, spread  # the cameras' view
 
 
 class _Frames:

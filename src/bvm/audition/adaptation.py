@@ -34,6 +34,18 @@ it likes. The shifted model's log-ratio at ``a_j + delta`` is ``lr_s(a_j)``, so 
 scale serves every offset. (The conditional ``P(label | Z)``, the posterior at the label, is
 biased here: it normalises over every direction while the labels come from a narrow field of
 view, and on synthetic blocks it inflated the ITD scale, 1.15-1.2 for a true 1.08.)
+
+Whether the labels support a scale at all (``itd_scale_choice="evidence"``): the marginal
+likelihoods of the two models on the same grid, the priors normalised over their grid points,
+
+    log E_s = logsumexp_{delta, s} [ L(delta, s) + log p(delta) + log p(s) ]     (offset and scale)
+    log E_1 = logsumexp_{delta}    [ L(delta, 1) + log p(delta) ]                (offset alone)
+
+(``L`` the summed label scores above), and the scale is fitted only when ``log E_s > log E_1``
+(even prior odds). The ratio pays for the scale's freedom (Occam's factor: a scale the labels
+leave as loose as its prior costs nothing; one they pull away from 1 only a little costs the
+prior mass it leaves): a room whose reflections compress a few blocks' ITDs does not buy a
+scale that then holds for every direction, a head 8 % larger does.
 """
 
 from __future__ import annotations
@@ -50,7 +62,10 @@ from scipy.special import logsumexp
 from bvm.audition.binaural import BinauralCues
 from bvm.audition.model import BinauralSensorModel, MixtureSensorModel
 
-__all__ = ["AdaptationConfig", "HeadAdaptation", "adapt_model", "fit_adaptation"]
+__all__ = ["AdaptationConfig", "HeadAdaptation", "adapt_model", "fit_adaptation", "ITD_SCALE_CHOICES"]
+
+#: How :func:`fit_adaptation` decides on the ITD scale (:class:`AdaptationConfig`).
+ITD_SCALE_CHOICES = ("always", "evidence")
 
 
 @dataclass(frozen=True)
@@ -74,6 +89,7 @@ class AdaptationConfig:
     n_itd_scales: int = 27
     label_sd_deg: float = 1.0
     outlier_probability: float = 0.05
+    itd_scale_choice: str = "always"
 
     def __post_init__(self) -> None:
         for name in ("offset_prior_sd_deg", "max_offset_deg", "offset_step_deg", "itd_scale_prior_sd",
@@ -92,6 +108,8 @@ class AdaptationConfig:
             raise ValueError(f"max_itd_scale must be a finite number > 1, got {self.max_itd_scale!r}")
         if isinstance(self.n_itd_scales, bool) or not isinstance(self.n_itd_scales, int) or self.n_itd_scales < 1:
             raise ValueError(f"n_itd_scales must be an integer >= 1, got {self.n_itd_scales!r}")
+        if self.itd_scale_choice not in ITD_SCALE_CHOICES:
+            raise ValueError(f"itd_scale_choice must be one of {ITD_SCALE_CHOICES}, got {self.itd_scale_choice!r}")
 
     def offsets_rad(self) -> NDArray[np.float64]:
         """The searched midline offsets, radians (0 among them)."""
@@ -111,7 +129,9 @@ class HeadAdaptation:
     azimuth) and ``itd_scale``; their posterior sds on the grid (``offset_sd_rad``, ``itd_scale_sd``);
     ``log_score_gain``: mean ``log P(Z | label)`` per block at the MAP minus that of the model as it
     is (nats; how much better the adapted model explains the labelled blocks); ``n_blocks``: the
-    detected labelled blocks used."""
+    detected labelled blocks used; ``log_evidence_ratio``: ``log E_s - log E_1``, the labels' log
+    marginal likelihood with the scale minus without it (nats, module docstring; 0 when only
+    ``s = 1`` is searched); ``scale_fitted``: whether the scale was fitted (else ``itd_scale`` is 1)."""
 
     offset_rad: float
     itd_scale: float
@@ -119,6 +139,8 @@ class HeadAdaptation:
     itd_scale_sd: float
     log_score_gain: float
     n_blocks: int
+    log_evidence_ratio: float
+    scale_fitted: bool
 
 
 def _shift_azimuth(table: NDArray[np.float64], delta_rad: float) -> NDArray[np.float64]:
@@ -188,6 +210,8 @@ def _check_labels(model: BinauralSensorModel, cues: Sequence[BinauralCues], azim
     return [cues[i] for i in keep], az[keep], rows
 
 
+#: A searched ITD scale this close to 1 is the unscaled model (``geomspace`` rounds its middle point).
+_UNIT_SCALE_TOL = 1e-9
 #: The label kernel is truncated at this many of its sds (the mass beyond, 6e-5, is left out).
 _KERNEL_SDS = 4.0
 
@@ -251,11 +275,23 @@ def fit_adaptation(model: BinauralSensorModel, cues: Sequence[BinauralCues], azi
     sd_off = math.radians(config.offset_prior_sd_deg)
     # log posterior on the grid (n_scales, n_offsets): summed label scores + log priors
     kernels = _label_kernels(model, az, offsets, label_sd)
-    post = np.empty((scales.size, offsets.size))
+    loglik = np.empty((scales.size, offsets.size))  # L(delta, s), summed over the blocks
     for i, s in enumerate(scales):
         scaled = model if s == 1.0 else adapt_model(model, offset_rad=0.0, itd_scale=float(s))
-        post[i] = _label_log_scores(scaled, cues, rows, kernels, eps).sum(axis=1)
-    post += -0.5 * (offsets[None, :] / sd_off) ** 2 - 0.5 * (np.log(scales)[:, None] / config.itd_scale_prior_sd) ** 2
+        loglik[i] = _label_log_scores(scaled, cues, rows, kernels, eps).sum(axis=1)
+    unit = np.flatnonzero(np.abs(scales - 1.0) <= _UNIT_SCALE_TOL)
+    loglik_1 = loglik[unit[0]] if unit.size else _label_log_scores(model, cues, rows, kernels, eps).sum(axis=1)
+    # the priors normalised over their grid points (the evidences below compare two grids)
+    log_p_off = -0.5 * (offsets / sd_off) ** 2
+    log_p_off -= logsumexp(log_p_off)
+    log_p_s = -0.5 * (np.log(scales) / config.itd_scale_prior_sd) ** 2
+    log_p_s -= logsumexp(log_p_s)
+    post = loglik + log_p_s[:, None] + log_p_off[None, :]
+    # log E_s - log E_1 (module docstring)
+    log_evidence_ratio = float(logsumexp(post) - logsumexp(loglik_1 + log_p_off))
+    scale_fitted = scales.size > 1 and (config.itd_scale_choice == "always" or log_evidence_ratio > 0.0)
+    if not scale_fitted:
+        scales, post = np.ones(1), (loglik_1 + log_p_off)[None, :]
     i, j = np.unravel_index(int(np.argmax(post)), post.shape)
     w = np.exp(post - logsumexp(post))
     p_off, p_s = w.sum(axis=0), w.sum(axis=1)
@@ -267,4 +303,5 @@ def fit_adaptation(model: BinauralSensorModel, cues: Sequence[BinauralCues], azi
     return HeadAdaptation(offset_rad=float(offsets[j]), itd_scale=float(scales[i]),
                           offset_sd_rad=float(np.sqrt(p_off @ (offsets - mean_off) ** 2)),
                           itd_scale_sd=float(np.sqrt(p_s @ (scales - mean_s) ** 2)),
-                          log_score_gain=float(np.mean(best - base)), n_blocks=len(cues))
+                          log_score_gain=float(np.mean(best - base)), n_blocks=len(cues),
+                          log_evidence_ratio=log_evidence_ratio, scale_fitted=bool(scale_fitted))

@@ -10,6 +10,7 @@ import math
 import time
 from pathlib import Path
 
+from bvm.audition.adaptation import ITD_SCALE_CHOICES
 from bvm.commands._output import check_output_file
 
 NAME = "adapt-audio"
@@ -29,6 +30,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--model", type=Path, default=None,
                    help="model to adapt (default: the shipped TU Berlin KEMAR model, binaural_qu_kemar_3m.npz)")
     p.add_argument("--block-s", type=float, default=0.5, help="seconds per labelled block (default 0.5)")
+    p.add_argument("--itd-scale", choices=ITD_SCALE_CHOICES, default="always",
+                   help="fit the head's ITD scale with its midline always (default), or only when the labels' "
+                        "evidence asks for it (e.g. in a reverberant room)")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
 
 
@@ -85,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
                 az.append(math.radians(a))
                 el.append(math.radians(e))
             bar.update()
-    config = AdaptationConfig()
+    config = AdaptationConfig(itd_scale_choice=args.itd_scale)
     fit = fit_adaptation(model, cues, np.asarray(az), elevation_rad=np.asarray(el), config=config)
     adapted = adapt_model(model, offset_rad=fit.offset_rad, itd_scale=fit.itd_scale)
     with atomic_path(args.out) as tmp:
@@ -96,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
             "midline_offset_sd_deg": round(math.degrees(fit.offset_sd_rad), 3),
             "itd_scale": round(fit.itd_scale, 4), "itd_scale_sd": round(fit.itd_scale_sd, 4),
             "log_score_gain_nats_per_block": round(fit.log_score_gain, 4),
+            "itd_scale_log_evidence_ratio_nats": round(fit.log_evidence_ratio, 4), "itd_scale_fitted": fit.scale_fitted,
             "config": dataclasses.asdict(config),
             "block_s": args.block_s, "seconds": round(time.perf_counter() - t0, 1)}
     side = args.out.with_suffix(".json")

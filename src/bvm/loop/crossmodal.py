@@ -25,7 +25,12 @@ module turns what the loop already has into labels for :func:`bvm.audition.fit_a
    model (the one the loop started with) is adapted on the newest ``max_labels`` blocks
    (:func:`bvm.audition.fit_adaptation` with ``adaptation``, then :func:`bvm.audition.adapt_model`)
    and the loop hears through the adapted model from the next step on. Fitting the base model
-   each time, not the last adapted one, keeps one bad batch from compounding.
+   each time, not the last adapted one, keeps one bad batch from compounding. By default the
+   fit is the midline alone (:data:`LOOP_ADAPTATION`): the head turns to look at what it hears,
+   so the labels bunch within a few degrees of the front (10th-90th percentile -4.5 to +5.6 deg
+   on the calibration head, ``summary()["label_azimuth_deg"]``), where the ITD scale, a slope,
+   is not identified; fitted there it wandered to 0.83-0.92 anechoic and 1.13-1.15 in a room on
+   the calibration head, whose true scale is 1 (docs/audition-benchmark.md, audition10).
 
 Limits: the label is the blob's azimuthal centre, taken as the mouth's (a person is left-right
 symmetric to within a few degrees); only the azimuth is labelled (the models are horizontal-plane);
@@ -51,7 +56,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
@@ -63,8 +68,10 @@ from bvm.audition import AdaptationConfig, BinauralCues, BinauralSensorModel, ad
 from bvm.geometry import direction_to_angles
 from bvm.grid import GridSpec, column_directions
 
-__all__ = ["CrossModalConfig", "visual_label", "LabelledBlock", "AdaptationFit", "CrossModalAdapter"]
+__all__ = ["CrossModalConfig", "visual_label", "LabelledBlock", "AdaptationFit", "CrossModalAdapter", "LOOP_ADAPTATION"]
 
+#: The loop's fit: the midline alone (module docstring, step 3); ``AdaptationConfig()`` adds the ITD scale.
+LOOP_ADAPTATION = AdaptationConfig(n_itd_scales=1)
 #: 4-connectivity of the blob (columns sharing an edge in azimuth or elevation).
 _FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)
 
@@ -82,7 +89,8 @@ class CrossModalConfig:
     frame must inform some column on both sides (else the talker may go on out of view).
     ``max_frame_age_s``: the oldest vision frame a block may be labelled with, seconds.
     ``min_labels``, ``refit_every``, ``max_labels``: kept blocks before the first fit, between
-    fits, and the most a fit uses (the newest). ``adaptation``: the fit's priors and grid.
+    fits, and the most a fit uses (the newest). ``adaptation``: the fit's priors and grid
+    (default :data:`LOOP_ADAPTATION`, the midline alone; ``AdaptationConfig()`` also fits the ITD scale).
     """
 
     search_radius_deg: float = 20.0
@@ -95,7 +103,7 @@ class CrossModalConfig:
     min_labels: int = 12
     refit_every: int = 12
     max_labels: int = 120
-    adaptation: AdaptationConfig = field(default_factory=AdaptationConfig)
+    adaptation: AdaptationConfig = LOOP_ADAPTATION
 
     def __post_init__(self) -> None:
         if isinstance(self.max_frame_age_s, bool) or not (isinstance(self.max_frame_age_s, (int, float))
@@ -206,7 +214,8 @@ class LabelledBlock:
 @dataclass(frozen=True)
 class AdaptationFit:
     """One refit: at time ``t`` (s), on ``n_blocks`` kept blocks, the result (offset, ITD scale, sds,
-    log-score gain) and the fit's wall time ``fit_s`` (s)."""
+    log-score gain, the log evidence ratio of the scale and whether it was fitted:
+    :class:`bvm.audition.HeadAdaptation`) and the fit's wall time ``fit_s`` (s)."""
 
     t: float
     n_blocks: int
@@ -215,6 +224,8 @@ class AdaptationFit:
     offset_sd_rad: float
     itd_scale_sd: float
     log_score_gain: float
+    log_evidence_ratio: float
+    scale_fitted: bool
     fit_s: float
 
 
@@ -277,14 +288,21 @@ class CrossModalAdapter:
         """What the adapter did, for ``metrics.json``: blocks considered, given a visual label, and
         kept (the heard azimuth within the gate of the label), and every fit
         (time, blocks, midline offset and its sd in degrees, ITD scale and its sd, log-score gain
-        in nats, wall time in seconds)."""
+        in nats, the log evidence ratio of the ITD scale in nats and whether it was fitted, wall time
+        in seconds); and where the kept labels lie (head-frame azimuth, degrees: 10th percentile,
+        median, 90th percentile; None before the first): the ITD scale is a slope, which labels
+        bunched near the front, where the head turns to look at a talker, hardly constrain."""
+        kept = np.degrees([b.label_azimuth_rad for b in self.blocks if b.kept])
+        spread = dict(zip(("p10", "median", "p90"), np.percentile(kept, (10.0, 50.0, 90.0)).tolist())) if kept.size else None
         return {
             "n_blocks": len(self.blocks),
             "n_visual_labels": sum(math.isfinite(b.label_azimuth_rad) for b in self.blocks),
             "n_labelled": self.n_kept,
+            "label_azimuth_deg": spread,
             "fits": [{"t_s": f.t, "n_blocks": f.n_blocks, "offset_deg": math.degrees(f.offset_rad),
                       "offset_sd_deg": math.degrees(f.offset_sd_rad), "itd_scale": f.itd_scale,
-                      "itd_scale_sd": f.itd_scale_sd, "log_score_gain_nats": f.log_score_gain, "fit_s": f.fit_s}
+                      "itd_scale_sd": f.itd_scale_sd, "log_score_gain_nats": f.log_score_gain,
+                      "log_evidence_ratio_nats": f.log_evidence_ratio, "scale_fitted": f.scale_fitted, "fit_s": f.fit_s}
                      for f in self.fits],
         }
 
@@ -295,7 +313,8 @@ class CrossModalAdapter:
         self.model = adapt_model(self.base_model, offset_rad=fit.offset_rad, itd_scale=fit.itd_scale)
         rec = AdaptationFit(t=float(t), n_blocks=fit.n_blocks, offset_rad=fit.offset_rad, itd_scale=fit.itd_scale,
                             offset_sd_rad=fit.offset_sd_rad, itd_scale_sd=fit.itd_scale_sd,
-                            log_score_gain=fit.log_score_gain, fit_s=time.perf_counter() - c0)
+                            log_score_gain=fit.log_score_gain, log_evidence_ratio=fit.log_evidence_ratio,
+                            scale_fitted=fit.scale_fitted, fit_s=time.perf_counter() - c0)
         self.fits.append(rec)
         self._since_fit = 0
         return rec
