@@ -190,6 +190,10 @@ def test_evidence_of_the_itd_scale_against_the_written_out_marginal_likelihoods(
     ref = (_reference_log_evidence(m, cues, labels, config, config.itd_scales())
            - _reference_log_evidence(m, cues, labels, config, np.ones(1)))
     assert abs(fit.log_evidence_ratio - ref) <= 1e-3, (fit.log_evidence_ratio, ref)
+    even = dataclasses.replace(config, n_itd_scales=4)  # 1 is not on this grid: E_1 from the model as it is
+    ref_even = (_reference_log_evidence(m, cues, labels, even, even.itd_scales())
+                - _reference_log_evidence(m, cues, labels, even, np.ones(1)))
+    assert abs(fit_adaptation(m, cues, labels, config=even).log_evidence_ratio - ref_even) <= 1e-3
     assert fit.scale_fitted  # "always", the default, whatever the evidence
     only = fit_adaptation(m, cues, labels, config=dataclasses.replace(config, n_itd_scales=1))
     assert only.log_evidence_ratio == 0.0 and not only.scale_fitted and only.itd_scale == 1.0

@@ -44,8 +44,11 @@ likelihoods of the two models on the same grid, the priors normalised over their
 (``L`` the summed label scores above), and the scale is fitted only when ``log E_s > log E_1``
 (even prior odds). The ratio pays for the scale's freedom (Occam's factor: a scale the labels
 leave as loose as its prior costs nothing; one they pull away from 1 only a little costs the
-prior mass it leaves): a room whose reflections compress a few blocks' ITDs does not buy a
-scale that then holds for every direction, a head 8 % larger does.
+prior mass it leaves). It counts the blocks as independent, as ``L`` does: where their errors
+are shared (one talker's place in one room, its reflections in every block) it is overconfident,
+and in the simulated loop it bought the room's scale in every fit (docs/audition-benchmark.md,
+audition10, where it is measured; offline it was no better a guide than fitting the scale
+always or never).
 """
 
 from __future__ import annotations
