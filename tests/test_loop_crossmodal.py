@@ -128,14 +128,14 @@ def test_adapter_learns_a_turned_midline_from_visual_labels():
                            np.eye(3)) is None
     assert adapter.observe(4.3, block(5.0), (_frame(5.0), IN_VIEW), np.eye(3)).kept
     assert adapter.refit_due() and adapter.n_kept == 40
-    fit = adapter.refit(4.3)
+    fit = adapter.refit(4.3).result
     assert abs(math.degrees(fit.offset_rad) + 6.0) <= 1.5 and abs(fit.itd_scale - 1.08) <= 0.08, fit
     assert fit.n_blocks == 40 and adapter.model is not model and adapter.base_model is model
     for i in range(20):  # 60 kept: the next fit uses the newest 50
         deg = float(rng.choice(centres))
         adapter.observe(5.0 + 0.1 * i, block(deg), (_frame(deg), IN_VIEW), np.eye(3))
     assert adapter.refit_due()
-    assert adapter.refit(7.0).n_blocks == 50
+    assert adapter.refit(7.0).result.n_blocks == 50
     kept = np.degrees([b.label_azimuth_rad for b in adapter.blocks if b.kept])
     spread = adapter.summary()["label_azimuth_deg"]
     assert kept.size == adapter.n_kept and spread == pytest.approx(dict(zip(("p10", "median", "p90"),

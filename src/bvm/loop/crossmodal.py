@@ -64,7 +64,8 @@ from numpy.typing import NDArray
 from scipy import ndimage
 
 from bvm._config_io import checked_kwargs
-from bvm.audition import AdaptationConfig, BinauralCues, BinauralSensorModel, adapt_model, fit_adaptation
+from bvm.audition import (AdaptationConfig, BinauralCues, BinauralSensorModel, HeadAdaptation, adapt_model,
+                          fit_adaptation)
 from bvm.geometry import direction_to_angles
 from bvm.grid import GridSpec, column_directions
 
@@ -213,20 +214,22 @@ class LabelledBlock:
 
 @dataclass(frozen=True)
 class AdaptationFit:
-    """One refit: at time ``t`` (s), on ``n_blocks`` kept blocks, the result (offset, ITD scale, sds,
-    log-score gain, the log evidence ratio of the scale and whether it was fitted:
-    :class:`bvm.audition.HeadAdaptation`) and the fit's wall time ``fit_s`` (s)."""
+    """One refit: at time ``t`` (s), what :func:`bvm.audition.fit_adaptation` found on the kept
+    blocks (``result``: offset, ITD scale, their sds, log-score gain, the scale's log evidence
+    ratio, blocks used) and the fit's wall time ``fit_s`` (s)."""
 
     t: float
-    n_blocks: int
-    offset_rad: float
-    itd_scale: float
-    offset_sd_rad: float
-    itd_scale_sd: float
-    log_score_gain: float
-    log_evidence_ratio: float
-    scale_fitted: bool
+    result: HeadAdaptation
     fit_s: float
+
+
+def _fit_summary(f: AdaptationFit) -> dict[str, Any]:
+    """One fit for ``metrics.json`` (:meth:`CrossModalAdapter.summary`), angles in degrees."""
+    r = f.result
+    return {"t_s": f.t, "n_blocks": r.n_blocks, "offset_deg": math.degrees(r.offset_rad),
+            "offset_sd_deg": math.degrees(r.offset_sd_rad), "itd_scale": r.itd_scale, "itd_scale_sd": r.itd_scale_sd,
+            "log_score_gain_nats": r.log_score_gain, "log_evidence_ratio_nats": r.log_evidence_ratio,
+            "scale_fitted": r.scale_fitted, "fit_s": f.fit_s}
 
 
 class CrossModalAdapter:
@@ -299,11 +302,7 @@ class CrossModalAdapter:
             "n_visual_labels": sum(math.isfinite(b.label_azimuth_rad) for b in self.blocks),
             "n_labelled": self.n_kept,
             "label_azimuth_deg": spread,
-            "fits": [{"t_s": f.t, "n_blocks": f.n_blocks, "offset_deg": math.degrees(f.offset_rad),
-                      "offset_sd_deg": math.degrees(f.offset_sd_rad), "itd_scale": f.itd_scale,
-                      "itd_scale_sd": f.itd_scale_sd, "log_score_gain_nats": f.log_score_gain,
-                      "log_evidence_ratio_nats": f.log_evidence_ratio, "scale_fitted": f.scale_fitted, "fit_s": f.fit_s}
-                     for f in self.fits],
+            "fits": [_fit_summary(f) for f in self.fits],
         }
 
     def refit(self, t: float) -> AdaptationFit:
@@ -311,10 +310,7 @@ class CrossModalAdapter:
         c0 = time.perf_counter()
         fit = fit_adaptation(self.base_model, self._cues, self._labels, config=self.config.adaptation)
         self.model = adapt_model(self.base_model, offset_rad=fit.offset_rad, itd_scale=fit.itd_scale)
-        rec = AdaptationFit(t=float(t), n_blocks=fit.n_blocks, offset_rad=fit.offset_rad, itd_scale=fit.itd_scale,
-                            offset_sd_rad=fit.offset_sd_rad, itd_scale_sd=fit.itd_scale_sd,
-                            log_score_gain=fit.log_score_gain, log_evidence_ratio=fit.log_evidence_ratio,
-                            scale_fitted=fit.scale_fitted, fit_s=time.perf_counter() - c0)
+        rec = AdaptationFit(t=float(t), result=fit, fit_s=time.perf_counter() - c0)
         self.fits.append(rec)
         self._since_fit = 0
         return rec
