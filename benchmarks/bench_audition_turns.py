@@ -19,7 +19,8 @@ In a room the room stays fixed and the head turns in it.
 
 Then a talker walking past a still head (:func:`walking`, added in audition11): :data:`WALK_BLOCKS`
 blocks while the source moves at a steady angular speed (0 to 40 deg/s), the tracker not told;
-scored at the last block against the source's head-frame azimuth then. The tracker's default
+scored after the blocks :data:`WALK_REPORT_BLOCKS` against the source's head-frame azimuth then
+(how soon a walker is acquired, and whether it is kept). The tracker's default
 (:class:`~bvm.audition.tracker.TrackerConfig`: a small drift about a few angular speeds, audition11)
 against the earlier random walk (10 deg per sqrt(s), the speed 0 alone) and a random walk of the
 default's small drift, in both parts. ``BVM_BENCH_TURN_PARTS=turning,walking`` picks the parts.
@@ -153,7 +154,9 @@ COLUMNS = (("still", "default"), ("turning", "default"), ("turning", "cues trust
 #: ``BVM_BENCH_TURN_PARTS``: comma-separated parts to run, ``turning`` and ``walking`` (default both).
 PARTS = tuple(p.strip() for p in os.environ.get("BVM_BENCH_TURN_PARTS", "turning,walking").split(",") if p.strip())
 #: Blocks per walking trial (0.5 s each) and the source's angular speeds, deg/s (positive toward +theta).
-WALK_BLOCKS = 6
+WALK_BLOCKS = 12
+#: The walking table's times: errors after these blocks (1-based; 3 blocks = 1.5 s).
+WALK_REPORT_BLOCKS = (3, 6, 12)
 WALK_SPEEDS_DEG_S = (0.0, 10.0, 20.0, 40.0)
 #: Walking trials use every second test direction, in these conditions (RT60 s, 30 dB).
 WALK_RT60_S = (0.0, 0.3)
@@ -260,39 +263,45 @@ def turning(samples, heads, tests, speech, cal_speech, poses, pans) -> None:
 
 def walking(samples, heads, speech) -> None:
     """A talker walking past a still head at a steady angular speed, the tracker not told (module
-    docstring): median / p90 error (deg) at the last block, head frame, per tracker; one block alone
-    (the last block's ``localise``) for reference."""
-    print(f"\nWalking talker, {WALK_BLOCKS} blocks of {b.BLOCK_S} s, 30 dB, head still; median / p90 error (deg) "
-          "at the last block")
+    docstring): median error (deg) after each of :data:`WALK_REPORT_BLOCKS`, and p90 after the last,
+    head frame, per tracker; the block alone (that block's ``localise``) for reference."""
+    times = " / ".join(f"{b.BLOCK_S * k:g}" for k in WALK_REPORT_BLOCKS)
+    print(f"\nWalking talker, {WALK_BLOCKS} blocks of {b.BLOCK_S} s, 30 dB, head still; median error (deg) "
+          f"after {times} s, then p90 after the last")
     names = ("default", "random walk 10", "random walk 3")
-    print("| test head | RT60 s | speed deg/s | trials | last block alone | **default** | random walk 10 "
+    print("| test head | RT60 s | speed deg/s | trials | the block alone | **default** | random walk 10 "
           "(audition5-10) | random walk 3 |")
     print("|---|---|---|---|---|---|---|---|")
+    report = [k - 1 for k in WALK_REPORT_BLOCKS]
     for name, head, model, _ in _folds(samples, heads):
         t = b._test_set(head, name)
         idx = b._test_directions(t)[::2]
         for rt60 in WALK_RT60_S:
             rng = np.random.default_rng(5)
             for speed in WALK_SPEEDS_DEG_S:
-                err: dict[str, list[float]] = {k: [] for k in ("one block", *names)}
+                err = {k: np.zeros((len(idx), len(report))) for k in ("one block", *names)}
                 # the source moving +speed is the head panning -speed (whole 1-deg or 5-deg steps)
                 pans_deg = -speed * b.BLOCK_S * np.arange(WALK_BLOCKS)
-                for i in idx:
+                for n_trial, i in enumerate(idx):
                     world = float(t.azimuth[i])
                     start = int(rng.integers(0, speech.size - (WALK_BLOCKS + 1) * int(b.BLOCK_S * b.FS)))
                     irs = _pose_irs(t, world, pans_deg, rt60, rng)
                     seed = int(rng.integers(2 ** 32))
                     fe = BinauralFrontEnd(model.config)
                     trackers = {k: DirectionTracker(model, TRACKERS[k]) for k in names}
-                    est = {}
-                    for x in _blocks([[ir] for ir in irs], speech[start:], 30.0, np.random.default_rng(seed)):
+                    blocks = _blocks([[ir] for ir in irs], speech[start:], 30.0, np.random.default_rng(seed))
+                    for k_block, x in enumerate(blocks):
                         cues = fe.process(x, b.FS)
                         est = {k: tr.step(cues, b.BLOCK_S, 0.0)[0] for k, tr in trackers.items()}
-                    est["one block"] = model.localise(cues)[0]
-                    truth = world - math.radians(pans_deg[-1])
-                    for k, e in est.items():
-                        err[k].append(180.0 if not math.isfinite(e) else b._err_deg(e, truth))
-                cells = [f"{np.median(v):.1f} / {np.percentile(v, 90):.0f}" for v in err.values()]
+                        if k_block not in report:
+                            continue
+                        est["one block"] = model.localise(cues)[0]
+                        truth = world - math.radians(pans_deg[k_block])
+                        for k, e in est.items():
+                            err[k][n_trial, report.index(k_block)] = (180.0 if not math.isfinite(e)
+                                                                      else b._err_deg(e, truth))
+                cells = [" / ".join(f"{v:.1f}" for v in np.median(e, axis=0)) + f" ({np.percentile(e[:, -1], 90):.0f})"
+                         for e in err.values()]
                 cells[1] = f"**{cells[1]}**"
                 print(f"| {name} | {rt60:g} | {speed:g} | {len(idx)} | " + " | ".join(cells) + " |", flush=True)
 
