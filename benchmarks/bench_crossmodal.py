@@ -41,13 +41,16 @@ labelled blocks then carry the room's reflections, which pulled the fitted ITD s
 offline benchmark (docs/audition-benchmark.md, audition7); and the calibration head in that room,
 where whatever the fit learns is the room's. Last, FABIAN in the same room at RT60 0.6 s, the
 control and the loop's default fit only (added in audition11: a second reverberation time). The
-room runs last twice as long (see :data:`CONDITIONS`). ``BVM_BENCH_XM_CONDITIONS=3,4`` runs two of
-those tables alone;
+room runs last twice as long (see :data:`CONDITIONS`). Then FABIAN anechoic with the talker moved
+to other places in the same scene (:data:`TALKER_PLACES`; added in audition12, after every other table:
+one talker position could make the loop's figures the scene's, not the loop's), the control and the
+loop's default only. ``BVM_BENCH_XM_CONDITIONS=3,4`` runs two of those tables alone;
 ``BVM_BENCH_XM_MODES="scale by evidence"`` runs the control and the modes named (comma-separated).
 
 Nothing was tuned on these runs: the adapter's options were set before the first run of this
 benchmark, from the scenario's geometry (the talker's width, the camera's field of view). The full
-run takes about 2 hours on two cores (the room tables alone about 75 minutes; the fifth 33 minutes, sharing the cores).
+run takes about 2.5 hours on two cores (the room tables alone about 75 minutes; the fifth 33 minutes, sharing
+the cores; the talker's places 15 minutes each).
 """
 
 from __future__ import annotations
@@ -63,6 +66,7 @@ from bvm.audition import AdaptationConfig
 from bvm.experiment import ExperimentConfig, ExperimentResult, run_experiment
 from bvm.experiment.runner import error_summary
 from bvm.loop import CrossModalConfig
+from bvm.sim.scenario import default_scenario_path
 
 QUICK = os.environ.get("BVM_BENCH_QUICK", "") not in ("", "0")
 SEEDS = (0,) if QUICK else (0, 1, 2)
@@ -82,21 +86,44 @@ MODES = {"control": CrossModalConfig(min_labels=NEVER, max_labels=NEVER),
 #: Per condition: ears, RT60 (s), run length (s), runs. The room's runs are twice as long: in 90 s
 #: its seed-0 run labelled 11 blocks, one short of the first fit (the room refuses more blocks as
 #: undetected, and the head looks at the talker less often).
-CONDITIONS = {"FABIAN": ("fabian", 0.0, DURATION_S, tuple(MODES)),
-              "QU KEMAR (calibration head)": ("qu_kemar_3m", 0.0, DURATION_S, tuple(MODES)),
-              "FABIAN, room RT60 0.3 s": ("fabian", 0.3, 2.0 * DURATION_S, tuple(MODES)),
-              "QU KEMAR (calibration head), room RT60 0.3 s": ("qu_kemar_3m", 0.3, 2.0 * DURATION_S, tuple(MODES)),
-              "FABIAN, room RT60 0.6 s": ("fabian", 0.6, 2.0 * DURATION_S, ("control", "offset only"))}
+#: The talker's other places in ``single_speaker``'s scene (azimuth deg, horizontal distance m; the
+#: scenario's own is -41 deg, 1.7 m): ahead, beside the boxes; to the right, past the table's end;
+#: far to the left, beside the chair. Each clears the scene's furniture and lies within the map's
+#: reach (the paper grid's 2.5 m: a talker beyond it is never ranged, so never labelled).
+TALKER_PLACES = ((0.0, 2.0), (45.0, 2.2), (-70.0, 1.5))
+CONDITIONS = {"FABIAN": ("fabian", 0.0, DURATION_S, tuple(MODES), None),
+              "QU KEMAR (calibration head)": ("qu_kemar_3m", 0.0, DURATION_S, tuple(MODES), None),
+              "FABIAN, room RT60 0.3 s": ("fabian", 0.3, 2.0 * DURATION_S, tuple(MODES), None),
+              "QU KEMAR (calibration head), room RT60 0.3 s": ("qu_kemar_3m", 0.3, 2.0 * DURATION_S, tuple(MODES),
+                                                               None),
+              "FABIAN, room RT60 0.6 s": ("fabian", 0.6, 2.0 * DURATION_S, ("control", "offset only"), None),
+              **{f"FABIAN, the talker at {az:+g} deg, {d:g} m": ("fabian", 0.0, DURATION_S, ("control", "offset only"),
+                                                                 (az, d))
+                 for az, d in TALKER_PLACES}}
 #: ``BVM_BENCH_XM_CONDITIONS``: a comma-separated subset of the table numbers (1-based), e.g. "3".
 _PICK = os.environ.get("BVM_BENCH_XM_CONDITIONS", "")
 #: ``BVM_BENCH_XM_MODES``: the runs besides the control, comma-separated names of :data:`MODES` (all when empty).
 _PICK_MODES = tuple(m.strip() for m in os.environ.get("BVM_BENCH_XM_MODES", "").split(",") if m.strip())
 
 
-def _run(ears: str, rt60_s: float, duration_s: float, mode: str, seed: int, root: Path) -> ExperimentResult:
-    cfg = ExperimentConfig(duration_s=duration_s, seed=seed, ears_hrtf=ears, audition_head="qu_kemar_3m",
-                           room_rt60_s=rt60_s, crossmodal=MODES[mode], snapshot_times_s=())
-    res = run_experiment(cfg, root / f"{ears}_{rt60_s}_{mode}_{seed}".replace(" ", "_"), figures=False)
+def _talker_moved(azimuth_deg: float, distance_m: float, root: Path) -> str:
+    """``single_speaker`` with its talker at another place (a TOML file written under ``root``)."""
+    text = default_scenario_path("single_speaker").read_text()
+    old = "azimuth_deg = -41.0\ndistance_m = 1.7\n"
+    if text.count(old) != 1:
+        raise SystemExit("scenarios/single_speaker.toml no longer places its talker as this benchmark expects")
+    path = root / f"single_speaker_talker_{azimuth_deg:+g}_{distance_m:g}.toml"
+    path.write_text(text.replace(old, f"azimuth_deg = {azimuth_deg!r}\ndistance_m = {distance_m!r}\n"))
+    return str(path)
+
+
+def _run(ears: str, rt60_s: float, duration_s: float, mode: str, seed: int, root: Path,
+         scenario: str = "single_speaker") -> ExperimentResult:
+    cfg = ExperimentConfig(scenario=scenario, duration_s=duration_s, seed=seed, ears_hrtf=ears,
+                           audition_head="qu_kemar_3m", room_rt60_s=rt60_s, crossmodal=MODES[mode],
+                           snapshot_times_s=())
+    res = run_experiment(cfg, root / f"{Path(scenario).stem}_{ears}_{rt60_s}_{mode}_{seed}".replace(" ", "_"),
+                         figures=False)
     if res.interrupted:  # a part-run would enter the table as if whole
         raise SystemExit(f"the {mode} run of seed {seed} was interrupted ({res.interrupted_by}): no table")
     return res
@@ -138,19 +165,22 @@ def main() -> None:
     unknown = set(_PICK_MODES) - set(MODES)
     if unknown:
         raise SystemExit(f"BVM_BENCH_XM_MODES names unknown runs {sorted(unknown)}; allowed: {list(MODES)}")
-    for i, (head, (ears, rt60_s, duration_s, modes)) in enumerate(CONDITIONS.items(), start=1):
+    for i, (head, (ears, rt60_s, duration_s, modes, place)) in enumerate(CONDITIONS.items(), start=1):
         if i in picked:
             _table(head, ears, rt60_s, duration_s,
-                   tuple(m for m in modes if m == "control" or not _PICK_MODES or m in _PICK_MODES))
+                   tuple(m for m in modes if m == "control" or not _PICK_MODES or m in _PICK_MODES), place)
     print(f"({(time.perf_counter() - t0) / 60:.1f} min)")
 
 
-def _table(head: str, ears: str, rt60_s: float, duration_s: float, modes: tuple[str, ...]) -> None:
+def _table(head: str, ears: str, rt60_s: float, duration_s: float, modes: tuple[str, ...],
+           place: tuple[float, float] | None = None) -> None:
+    """One table: every seed's runs of ``modes``; ``place`` (azimuth deg, distance m) moves the talker."""
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
+        scenario = "single_speaker" if place is None else _talker_moved(*place, Path(tmp))
         for seed in SEEDS:
             for mode in modes:
-                res = _run(ears, rt60_s, duration_s, mode, seed, Path(tmp))
+                res = _run(ears, rt60_s, duration_s, mode, seed, Path(tmp), scenario)
                 m = res.metrics
                 a = m["audition_adaptation"]
                 if mode == "control":
