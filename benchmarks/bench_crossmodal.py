@@ -18,7 +18,11 @@ the loop as it runs by default. Four runs per seed, the same seeds for all:
   (:data:`bvm.loop.crossmodal.LOOP_ADAPTATION`, chosen on the calibration head's runs);
 - **scale by evidence**: the same, fitting the ITD scale only where the labels' marginal
   likelihood with it beats that of the midline alone (``AdaptationConfig(itd_scale_choice=
-  "evidence")``, added in audition10).
+  "evidence")``, added in audition10);
+- **label by angle**: the loop's default fit, its visual labels' blobs seeded at the ranged column
+  nearest the heard direction in angle, not in depth (``CrossModalConfig(label_seed="angle")``,
+  added in audition12 after the talker's other places showed the depth seed labelling a nearer
+  object).
 
 Scored against the simulator's ground truth (:func:`bvm.experiment.runner.crossmodal_scores`):
 the visual labels' error, and the heard azimuth's error (median |heard - true|) and bias
@@ -76,7 +80,8 @@ NEVER = 10**9
 MODES = {"control": CrossModalConfig(min_labels=NEVER, max_labels=NEVER),
          "adapted": CrossModalConfig(adaptation=AdaptationConfig()),
          "offset only": CrossModalConfig(adaptation=AdaptationConfig(n_itd_scales=1)),
-         "scale by evidence": CrossModalConfig(adaptation=AdaptationConfig(itd_scale_choice="evidence"))}
+         "scale by evidence": CrossModalConfig(adaptation=AdaptationConfig(itd_scale_choice="evidence")),
+         "label by angle": CrossModalConfig(label_seed="angle")}
 
 
 #: The robot's ears and room: FABIAN (a head the model was not calibrated on), anechoic; the
@@ -97,8 +102,8 @@ CONDITIONS = {"FABIAN": ("fabian", 0.0, DURATION_S, tuple(MODES), None),
               "QU KEMAR (calibration head), room RT60 0.3 s": ("qu_kemar_3m", 0.3, 2.0 * DURATION_S, tuple(MODES),
                                                                None),
               "FABIAN, room RT60 0.6 s": ("fabian", 0.6, 2.0 * DURATION_S, ("control", "offset only"), None),
-              **{f"FABIAN, the talker at {az:+g} deg, {d:g} m": ("fabian", 0.0, DURATION_S, ("control", "offset only"),
-                                                                 (az, d))
+              **{f"FABIAN, the talker at {az:+g} deg, {d:g} m": ("fabian", 0.0, DURATION_S,
+                                                                 ("control", "offset only", "label by angle"), (az, d))
                  for az, d in TALKER_PLACES}}
 #: ``BVM_BENCH_XM_CONDITIONS``: a comma-separated subset of the table numbers (1-based), e.g. "3".
 _PICK = os.environ.get("BVM_BENCH_XM_CONDITIONS", "")

@@ -68,6 +68,30 @@ def test_label_takes_the_foreground_in_front_of_a_wall_and_not_what_is_behind():
     assert visual_label(found, IN_VIEW, SPEC, np.eye(3), heard_azimuth_rad=math.radians(-3.0), config=wide) is None
 
 
+def test_label_seed_by_angle_takes_the_talker_and_not_a_nearer_object_beside_it():
+    """A talker (depth 3, at -1 deg) in front of a wall (depth 5), and a nearer object (depth 1, at
+    +13 deg) inside the 20-deg search cone: seeded by depth the label is the object's; seeded by
+    angle, from the heard +1 deg, it is the talker's. Heard beside the talker, on the wall, the
+    angle seed refuses (the wall is far too wide) rather than label the object."""
+    found = _frame(-1.0, depth=3, background=5)
+    nearer = _frame(13.0, half_width_deg=3.0, depth=1)
+    found[nearer == 1] = 1
+    heard = math.radians(1.0)
+    by_depth = visual_label(found, IN_VIEW, SPEC, np.eye(3), heard_azimuth_rad=heard)
+    assert by_depth is not None and abs(math.degrees(by_depth) - 13.0) <= 1e-6
+    angle = CrossModalConfig(label_seed="angle")
+    by_angle = visual_label(found, IN_VIEW, SPEC, np.eye(3), heard_azimuth_rad=heard, config=angle)
+    assert by_angle is not None and abs(by_angle - _reference_label(found, 3, np.eye(3))) <= 1e-9
+    assert abs(math.degrees(by_angle) + 1.0) <= 1e-6
+    assert visual_label(found, IN_VIEW, SPEC, np.eye(3), heard_azimuth_rad=math.radians(-12.0), config=angle) is None
+    # a lone blob: both seeds give the same label
+    lone = _frame(7.0)
+    assert visual_label(lone, IN_VIEW, SPEC, np.eye(3), heard_azimuth_rad=math.radians(4.0), config=angle) == \
+        visual_label(lone, IN_VIEW, SPEC, np.eye(3), heard_azimuth_rad=math.radians(4.0))
+    with pytest.raises(ValueError, match="label_seed must be one of"):
+        CrossModalConfig(label_seed="nearest")
+
+
 def test_label_is_refused_when_the_blob_may_go_on_out_of_view_or_is_not_one_talker():
     found = _frame(10.0)
     heard = math.radians(8.0)

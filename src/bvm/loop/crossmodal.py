@@ -11,7 +11,11 @@ module turns what the loop already has into labels for :func:`bvm.audition.fit_a
    direction a block is heard from (the current model's MAP, head frame), the nearest ranged
    surface within ``search_radius_deg`` seeds a *foreground blob*: the 4-connected columns ranged
    within ``depth_margin_cells`` distance cells behind the seed. A talker stands in front of what
-   is behind it, so the blob is the talker; its label is the azimuth of the blob's mean
+   is behind it, so the blob is the talker. Where something nearer stands beside the talker, in
+   the search cone, that rule labels it instead; ``label_seed="angle"`` seeds the blob at the
+   ranged column nearest in *angle* to the heard direction, the blob then spanning
+   ``depth_margin_cells`` on either side of it (it needs the heard direction to fall on the talker;
+   docs/audition-benchmark.md, audition12). The blob's label is the azimuth of its mean
    direction, in the head frame (``d_H = R_EH^T d_E``). The label is refused when the blob is
    smaller than ``min_columns``, wider than ``max_width_deg`` of azimuth (a wall, a table top), or
    when on one of its elevation rows the frame informs no column within ``side_view_deg`` beside
@@ -69,10 +73,12 @@ from bvm.audition import (AdaptationConfig, BinauralCues, BinauralSensorModel, H
 from bvm.geometry import direction_to_angles
 from bvm.grid import GridSpec, column_directions
 
-__all__ = ["CrossModalConfig", "visual_label", "LabelledBlock", "AdaptationFit", "CrossModalAdapter", "LOOP_ADAPTATION"]
+__all__ = ["CrossModalConfig", "LABEL_SEEDS", "visual_label", "LabelledBlock", "AdaptationFit", "CrossModalAdapter", "LOOP_ADAPTATION"]
 
 #: The loop's fit: the midline alone (module docstring, step 3); ``AdaptationConfig()`` adds the ITD scale.
 LOOP_ADAPTATION = AdaptationConfig(n_itd_scales=1)
+#: Where a visual label's blob starts (:class:`CrossModalConfig` ``label_seed``).
+LABEL_SEEDS = ("depth", "angle")
 #: 4-connectivity of the blob (columns sharing an edge in azimuth or elevation).
 _FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)
 
@@ -92,6 +98,9 @@ class CrossModalConfig:
     ``min_labels``, ``refit_every``, ``max_labels``: kept blocks before the first fit, between
     fits, and the most a fit uses (the newest). ``adaptation``: the fit's priors and grid
     (default :data:`LOOP_ADAPTATION`, the midline alone; ``AdaptationConfig()`` also fits the ITD scale).
+    ``label_seed``: where the blob starts, one of :data:`LABEL_SEEDS`: ``"depth"`` (the nearest
+    ranged column in the search cone, the default) or ``"angle"`` (the ranged column nearest the
+    heard direction; module docstring, step 1).
     """
 
     search_radius_deg: float = 20.0
@@ -105,8 +114,11 @@ class CrossModalConfig:
     refit_every: int = 12
     max_labels: int = 120
     adaptation: AdaptationConfig = LOOP_ADAPTATION
+    label_seed: str = "depth"
 
     def __post_init__(self) -> None:
+        if self.label_seed not in LABEL_SEEDS:
+            raise ValueError(f"label_seed must be one of {LABEL_SEEDS}, got {self.label_seed!r}")
         if isinstance(self.max_frame_age_s, bool) or not (isinstance(self.max_frame_age_s, (int, float))
                                                            and 0.0 <= self.max_frame_age_s < math.inf):
             raise ValueError(f"max_frame_age_s must be a number of seconds >= 0, got {self.max_frame_age_s!r}")
@@ -160,13 +172,16 @@ def visual_label(found: NDArray[np.integer], informed: NDArray[np.bool_], spec: 
     near = (cos_angle >= math.cos(math.radians(config.search_radius_deg))) & (found >= 0)
     if not near.any():
         return None
-    seed_depth = int(found[near].min())
-    blob_mask = (found >= seed_depth) & (found <= seed_depth + config.depth_margin_cells)
-    labels, _ = ndimage.label(blob_mask, structure=_FOUR_CONNECTED)
-    # the seed: the column at the nearest depth closest to the heard direction; the blob is its component
-    at_seed = near & (found == seed_depth)
-    nearest = np.unravel_index(int(np.argmax(np.where(at_seed, cos_angle, -np.inf))), found.shape)
-    blob = labels == labels[nearest]
+    by_depth = config.label_seed == "depth"
+    # the seed: by depth, the column at the nearest depth closest to the heard direction, the blob
+    # reaching behind it; by angle, the ranged column closest to the heard direction, the blob
+    # reaching both ways in depth
+    candidates = near & (found == int(found[near].min())) if by_depth else near
+    seed = np.unravel_index(int(np.argmax(np.where(candidates, cos_angle, -np.inf))), found.shape)
+    d, margin = int(found[seed]), config.depth_margin_cells
+    lo, hi = (d, d + margin) if by_depth else (max(d - margin, 0), d + margin)
+    labels, _ = ndimage.label((found >= lo) & (found <= hi), structure=_FOUR_CONNECTED)
+    blob = labels == labels[seed]
     if int(blob.sum()) < config.min_columns or not _in_view_beside(blob, informed, spec, config.side_view_deg):
         return None
     blob_th = th[blob]
