@@ -53,8 +53,8 @@ loop's default only. ``BVM_BENCH_XM_CONDITIONS=3,4`` runs two of those tables al
 
 Nothing was tuned on these runs: the adapter's options were set before the first run of this
 benchmark, from the scenario's geometry (the talker's width, the camera's field of view). The full
-run takes about 2.5 hours on two cores (the room tables alone about 75 minutes; the fifth 33 minutes, sharing
-the cores; the talker's places 15 minutes each).
+run takes about 3 hours on two cores (the room tables alone about 90 minutes; the fifth 33 minutes, sharing
+the cores; the talker's places 15-20 minutes each).
 """
 
 from __future__ import annotations
