@@ -22,7 +22,10 @@ the loop as it runs by default. Four runs per seed, the same seeds for all:
 - **label by angle**: the loop's default fit, its visual labels' blobs seeded at the ranged column
   nearest the heard direction in angle, not in depth (``CrossModalConfig(label_seed="angle")``,
   added in audition12 after the talker's other places showed the depth seed labelling a nearer
-  object).
+  object);
+- **angle then depth**: the same, the label by angle and, where that blob is refused, by depth
+  (``CrossModalConfig(label_seed="angle_then_depth")``, added in audition13: the angle seed alone
+  labelled fewer blocks on the calibration head and in the rooms).
 
 Scored against the simulator's ground truth (:func:`bvm.experiment.runner.crossmodal_scores`):
 the visual labels' error, and the heard azimuth's error (median |heard - true|) and bias
@@ -44,17 +47,20 @@ Then FABIAN again with the scene's 6 x 3 x 6 m room made reverberant, RT60 0.3 s
 labelled blocks then carry the room's reflections, which pulled the fitted ITD scale in on the
 offline benchmark (docs/audition-benchmark.md, audition7); and the calibration head in that room,
 where whatever the fit learns is the room's. Last, FABIAN in the same room at RT60 0.6 s, the
-control and the loop's default fit only (added in audition11: a second reverberation time). The
+control and the loop's default fit only (added in audition11: a second reverberation time; the two
+other label seeds since audition13). The
 room runs last twice as long (see :data:`CONDITIONS`). Then FABIAN anechoic with the talker moved
 to other places in the same scene (:data:`TALKER_PLACES`; added in audition12, after every other table:
-one talker position could make the loop's figures the scene's, not the loop's), the control and the
-loop's default only. ``BVM_BENCH_XM_CONDITIONS=3,4`` runs two of those tables alone;
+one talker position could make the loop's figures the scene's, not the loop's), the control, the
+loop's default and the two other label seeds. ``BVM_BENCH_XM_CONDITIONS=3,4`` runs two of those tables alone;
 ``BVM_BENCH_XM_MODES="scale by evidence"`` runs the control and the modes named (comma-separated).
 
 Nothing was tuned on these runs: the adapter's options were set before the first run of this
-benchmark, from the scenario's geometry (the talker's width, the camera's field of view). The full
-run takes about 3 hours on two cores (the room tables alone about 90 minutes; the fifth 33 minutes, sharing
-the cores; the talker's places 15-20 minutes each).
+benchmark, from the scenario's geometry (the talker's width, the camera's field of view). The two
+label seeds besides the depth seed were built after seeing these tables (audition12, audition13),
+so their rows are not held out with respect to that choice. The full
+run takes about 4 hours on two cores (the room tables alone about 2 hours; the talker's places
+15-25 minutes each, sharing the cores).
 """
 
 from __future__ import annotations
@@ -81,13 +87,14 @@ MODES = {"control": CrossModalConfig(min_labels=NEVER, max_labels=NEVER),
          "adapted": CrossModalConfig(adaptation=AdaptationConfig()),
          "offset only": CrossModalConfig(adaptation=AdaptationConfig(n_itd_scales=1)),
          "scale by evidence": CrossModalConfig(adaptation=AdaptationConfig(itd_scale_choice="evidence")),
-         "label by angle": CrossModalConfig(label_seed="angle")}
+         "label by angle": CrossModalConfig(label_seed="angle"),
+         "angle then depth": CrossModalConfig(label_seed="angle_then_depth")}
 
 
 #: The robot's ears and room: FABIAN (a head the model was not calibrated on), anechoic; the
 #: calibration head itself (what adapting costs or buys where the model already fits the head);
 #: FABIAN in the scene's room made reverberant (added after the first two), and the calibration head there;
-#: FABIAN in that room at RT60 0.6 s (audition11), the control and the loop's default only.
+#: FABIAN in that room at RT60 0.6 s (audition11), the control, the loop's default and the other label seeds.
 #: Per condition: ears, RT60 (s), run length (s), runs. The room's runs are twice as long: in 90 s
 #: its seed-0 run labelled 11 blocks, one short of the first fit (the room refuses more blocks as
 #: undetected, and the head looks at the talker less often).
@@ -101,9 +108,11 @@ CONDITIONS = {"FABIAN": ("fabian", 0.0, DURATION_S, tuple(MODES), None),
               "FABIAN, room RT60 0.3 s": ("fabian", 0.3, 2.0 * DURATION_S, tuple(MODES), None),
               "QU KEMAR (calibration head), room RT60 0.3 s": ("qu_kemar_3m", 0.3, 2.0 * DURATION_S, tuple(MODES),
                                                                None),
-              "FABIAN, room RT60 0.6 s": ("fabian", 0.6, 2.0 * DURATION_S, ("control", "offset only"), None),
+              "FABIAN, room RT60 0.6 s": ("fabian", 0.6, 2.0 * DURATION_S, ("control", "offset only", "label by angle",
+                                                                          "angle then depth"), None),
               **{f"FABIAN, the talker at {az:+g} deg, {d:g} m": ("fabian", 0.0, DURATION_S,
-                                                                 ("control", "offset only", "label by angle"), (az, d))
+                                                                 ("control", "offset only", "label by angle",
+                                                                  "angle then depth"), (az, d))
                  for az, d in TALKER_PLACES}}
 #: ``BVM_BENCH_XM_CONDITIONS``: a comma-separated subset of the table numbers (1-based), e.g. "3".
 _PICK = os.environ.get("BVM_BENCH_XM_CONDITIONS", "")

@@ -26,6 +26,9 @@ def test_grid_command_prints_the_cell_count_comparison(capsys):
         (["run", "single_speaker", "--ears", "kemar", "--out", "{tmp}/f"], "invalid choice: 'kemar'"),
         (["run", "single_speaker", "--room-rt60", "-0.2", "--out", "{tmp}/g"], "room_rt60_s must be"),
         (["run", "single_speaker", "--room-rt60", "9", "--out", "{tmp}/h"], "room_rt60_s must be"),
+        (["run", "single_speaker", "--label-seed", "angle", "--out", "{tmp}/i"], "only applies with --adapt-audio"),
+        (["run", "single_speaker", "--adapt-audio", "--label-seed", "nearest", "--out", "{tmp}/j"],
+         "invalid choice: 'nearest'"),
     ],
 )
 def test_bad_input_is_one_clear_error(argv, message, tmp_path, capsys):
@@ -51,3 +54,12 @@ def test_run_with_the_printed_equations_saves_them(tmp_path):
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["experiment"]["equations"] == "printed" and cfg["filter"]["prediction"] == "marginal"
     assert main(["run", "single_speaker", "--equations", "typeset", "--out", str(tmp_path / "x")]) == 2
+
+
+def test_run_with_a_label_seed_saves_it_with_the_adapter_options(tmp_path):
+    out = tmp_path / "seeded"
+    argv = ["run", "single_speaker", "--adapt-audio", "--label-seed", "angle_then_depth", "--duration", "0.2",
+            "--width", "64", "--height", "48", "--no-egomotion", "--out", str(out)]
+    assert main(argv) == 0
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["experiment"]["crossmodal"]["label_seed"] == "angle_then_depth"

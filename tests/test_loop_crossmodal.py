@@ -92,6 +92,28 @@ def test_label_seed_by_angle_takes_the_talker_and_not_a_nearer_object_beside_it(
         CrossModalConfig(label_seed="nearest")
 
 
+def test_label_seed_angle_then_depth_falls_back_to_the_depth_seed_only_where_the_angle_seed_refuses():
+    """The frame of the test above. Heard at +1 deg the angle seed labels the talker, and so does
+    "angle_then_depth" (not the nearer object the depth seed takes). Heard at -12 deg, on the wall,
+    the angle seed refuses; "angle_then_depth" then takes the depth seed's label, the talker (the
+    nearer object at +13 deg lies outside that cone)."""
+    found = _frame(-1.0, depth=3, background=5)
+    found[_frame(13.0, half_width_deg=3.0, depth=1) == 1] = 1
+    seeds = {k: CrossModalConfig(label_seed=k) for k in ("depth", "angle", "angle_then_depth")}
+
+    def label(heard_deg: float, seed: str) -> float | None:
+        return visual_label(found, IN_VIEW, SPEC, np.eye(3), heard_azimuth_rad=math.radians(heard_deg),
+                            config=seeds[seed])
+
+    assert label(1.0, "angle_then_depth") == label(1.0, "angle") != label(1.0, "depth")
+    assert label(-12.0, "angle") is None
+    wall_side = label(-12.0, "angle_then_depth")
+    assert wall_side is not None and wall_side == label(-12.0, "depth")
+    assert abs(math.degrees(wall_side) + 1.0) <= 1e-6
+    # where neither seed finds a blob that passes the tests, neither does the fallback
+    assert label(-40.0, "angle_then_depth") is None and label(-40.0, "depth") is None
+
+
 def test_label_is_refused_when_the_blob_may_go_on_out_of_view_or_is_not_one_talker():
     found = _frame(10.0)
     heard = math.radians(8.0)

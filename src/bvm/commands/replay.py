@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from bvm.commands.run import add_adaptation_arguments
 from bvm.experiment import MODALITY_CHOICES
 
 NAME = "replay"
@@ -23,21 +24,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-egomotion", action="store_true", help="do not run the vestibular filter / map rotation")
     p.add_argument("--map-bag", default=None,
                    help="also write the map as sensor_msgs/PointCloud2 and the gaze decisions to this bag (.mcap)")
-    p.add_argument("--adapt-audio", action="store_true",
-                   help="vision labels the talker's blocks and the loop refits the binaural model to the robot's "
-                        "head (bvm.loop.crossmodal; needs stereo and audio topics)")
+    add_adaptation_arguments(p, needs="needs stereo and audio topics")
     p.add_argument("--overwrite", action="store_true", help="replace the results in an existing folder")
 
 
 def run(args: argparse.Namespace) -> int:
     from bvm.bags import ReplayConfig, default_topics_path, load_topics, replay_bag
-    from bvm.loop.crossmodal import CrossModalConfig
-    from bvm.commands.run import print_adaptation, progress_bar
+    from bvm.commands.run import crossmodal_from_args, print_adaptation, progress_bar
 
     topics = load_topics(args.topics if args.topics is not None else default_topics_path())
     cfg = ReplayConfig(modality=args.modality, duration_s=args.duration, rate_hz=args.rate_hz,
                        egomotion=False if args.no_egomotion else None,
-                       crossmodal=CrossModalConfig() if args.adapt_audio else None)
+                       crossmodal=crossmodal_from_args(args))
     bars: dict[str, object] = {}
 
     def progress(done: int, total: int) -> None:

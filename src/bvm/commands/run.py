@@ -10,6 +10,7 @@ from dataclasses import replace
 
 from bvm.experiment import MODALITY_CHOICES, ExperimentConfig, run_experiment
 from bvm.experiment.config import EQUATION_SETS
+from bvm.loop.crossmodal import LABEL_SEEDS, CrossModalConfig
 from bvm.sim.config import HRTF_CHOICES
 from bvm.sim.scenario import shipped_scenario_names
 
@@ -94,6 +95,25 @@ def print_adaptation(metrics: dict) -> None:
           + (f", last: midline {fit['offset_deg']:+.2f} deg, ITD scale {fit['itd_scale']:.3f}" if fit else ""))
 
 
+def add_adaptation_arguments(p: argparse.ArgumentParser, *, needs: str) -> None:
+    """``--adapt-audio`` and ``--label-seed`` (:func:`crossmodal_from_args`); ``needs``: what the run must have."""
+    p.add_argument("--adapt-audio", action="store_true",
+                   help="vision labels the talker's blocks and the loop refits the binaural model to the robot's "
+                        f"head (bvm.loop.crossmodal; {needs})")
+    p.add_argument("--label-seed", choices=LABEL_SEEDS, default=None,
+                   help="with --adapt-audio: where a visual label's blob starts (CrossModalConfig.label_seed; "
+                        "default depth; angle or angle_then_depth where other things stand near the talker)")
+
+
+def crossmodal_from_args(args: argparse.Namespace) -> CrossModalConfig | None:
+    """The adapter's options from ``--adapt-audio`` / ``--label-seed`` (None: no adaptation)."""
+    if not args.adapt_audio:
+        if args.label_seed is not None:
+            raise ValueError("--label-seed only applies with --adapt-audio")
+        return None
+    return CrossModalConfig() if args.label_seed is None else CrossModalConfig(label_seed=args.label_seed)
+
+
 def config_from_args(args: argparse.Namespace, *, scenario: str, modality: str) -> ExperimentConfig:
     cfg = ExperimentConfig(
         scenario=scenario, modality=modality, duration_s=args.duration, seed=args.seed, rate_hz=args.rate_hz,
@@ -119,20 +139,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--audio-model-head", choices=HRTF_CHOICES, default=None,
                    help="the head the binaural model was calibrated on (default: the ears' own; only "
                         "qu_kemar_3m ships a model, others are calibrated once and cached)")
-    p.add_argument("--adapt-audio", action="store_true",
-                   help="vision labels the talker's blocks and the loop refits the binaural model to the head "
-                        "(bvm.loop.crossmodal; fused modality only)")
+    add_adaptation_arguments(p, needs="fused modality only")
     p.add_argument("--record", default=None, metavar="BAG",
                    help="also write the run's sensor streams as a ROS 2 bag (run.mcap: one MCAP file; "
                         "another path: a rosbag2 folder); topics as in topics/sim_impep.toml")
 
 
 def run(args: argparse.Namespace) -> int:
-    from bvm.loop.crossmodal import CrossModalConfig
-
     cfg = replace(config_from_args(args, scenario=args.scenario, modality=args.modality), ears_hrtf=args.ears,
                   room_rt60_s=args.room_rt60, audition_head=args.audio_model_head,
-                  crossmodal=CrossModalConfig() if args.adapt_audio else None)
+                  crossmodal=crossmodal_from_args(args))
     recorder = None
     if args.record is not None:
         from bvm.bags import SimRecorder

@@ -15,7 +15,9 @@ module turns what the loop already has into labels for :func:`bvm.audition.fit_a
    the search cone, that rule labels it instead; ``label_seed="angle"`` seeds the blob at the
    ranged column nearest in *angle* to the heard direction, the blob then spanning
    ``depth_margin_cells`` on either side of it (it needs the heard direction to fall on the talker;
-   docs/audition-benchmark.md, audition12). The blob's label is the azimuth of its mean
+   docs/audition-benchmark.md, audition12); ``label_seed="angle_then_depth"`` takes the angle
+   seed's label and, where that is refused (the heard direction on what stands behind the talker),
+   the depth seed's (audition13). The blob's label is the azimuth of its mean
    direction, in the head frame (``d_H = R_EH^T d_E``). The label is refused when the blob is
    smaller than ``min_columns``, wider than ``max_width_deg`` of azimuth (a wall, a table top), or
    when on one of its elevation rows the frame informs no column within ``side_view_deg`` beside
@@ -78,7 +80,7 @@ __all__ = ["CrossModalConfig", "LABEL_SEEDS", "visual_label", "LabelledBlock", "
 #: The loop's fit: the midline alone (module docstring, step 3); ``AdaptationConfig()`` adds the ITD scale.
 LOOP_ADAPTATION = AdaptationConfig(n_itd_scales=1)
 #: Where a visual label's blob starts (:class:`CrossModalConfig` ``label_seed``).
-LABEL_SEEDS = ("depth", "angle")
+LABEL_SEEDS = ("depth", "angle", "angle_then_depth")
 #: 4-connectivity of the blob (columns sharing an edge in azimuth or elevation).
 _FOUR_CONNECTED = ndimage.generate_binary_structure(2, 1)
 
@@ -99,8 +101,9 @@ class CrossModalConfig:
     fits, and the most a fit uses (the newest). ``adaptation``: the fit's priors and grid
     (default :data:`LOOP_ADAPTATION`, the midline alone; ``AdaptationConfig()`` also fits the ITD scale).
     ``label_seed``: where the blob starts, one of :data:`LABEL_SEEDS`: ``"depth"`` (the nearest
-    ranged column in the search cone, the default) or ``"angle"`` (the ranged column nearest the
-    heard direction; module docstring, step 1).
+    ranged column in the search cone, the default), ``"angle"`` (the ranged column nearest the
+    heard direction) or ``"angle_then_depth"`` (the angle seed, and the depth seed where the angle
+    seed's blob is refused; module docstring, step 1).
     """
 
     search_radius_deg: float = 20.0
@@ -172,7 +175,19 @@ def visual_label(found: NDArray[np.integer], informed: NDArray[np.bool_], spec: 
     near = (cos_angle >= math.cos(math.radians(config.search_radius_deg))) & (found >= 0)
     if not near.any():
         return None
-    by_depth = config.label_seed == "depth"
+    if config.label_seed == "angle_then_depth":  # the angle seed where it labels, else the depth seed
+        got = _blob_label(found, informed, spec, th, ph, cos_angle, near, by_depth=False, config=config)
+        return got if got is not None else _blob_label(found, informed, spec, th, ph, cos_angle, near,
+                                                       by_depth=True, config=config)
+    return _blob_label(found, informed, spec, th, ph, cos_angle, near, by_depth=config.label_seed == "depth",
+                       config=config)
+
+
+def _blob_label(found: NDArray[np.integer], informed: NDArray[np.bool_], spec: GridSpec, th: NDArray[np.float64],
+                ph: NDArray[np.float64], cos_angle: NDArray[np.float64], near: NDArray[np.bool_], *, by_depth: bool,
+                config: CrossModalConfig) -> float | None:
+    """The label of the blob seeded by depth or by angle in the cone ``near`` (:func:`visual_label`);
+    ``th``, ``ph``: the columns' head-frame angles, ``cos_angle``: their cosine to the heard direction."""
     # the seed: by depth, the column at the nearest depth closest to the heard direction, the blob
     # reaching behind it; by angle, the ranged column closest to the heard direction, the blob
     # reaching both ways in depth
