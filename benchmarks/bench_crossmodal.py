@@ -5,7 +5,7 @@ Run: ``python benchmarks/bench_crossmodal.py`` (``BVM_BENCH_QUICK=1``: one seed,
 The simulated robot hears through FABIAN's measured head-related impulse responses (TU Berlin's
 head-and-torso simulator, never calibrated on: data/SOURCES.md), while its binaural model is the
 one calibrated on the QU KEMAR head (the shipped model). ``single_speaker``, fused, 90 s per run,
-the loop as it runs by default. Four runs per seed, the same seeds for all:
+the loop as it runs by default. The runs of each seed, the same seeds for all:
 
 - **control**: the adapter collects the visual labels but never fits (``min_labels`` out of
   reach), so the loop hears through the model as calibrated: the baseline, measured in the
@@ -47,8 +47,8 @@ Then FABIAN again with the scene's 6 x 3 x 6 m room made reverberant, RT60 0.3 s
 labelled blocks then carry the room's reflections, which pulled the fitted ITD scale in on the
 offline benchmark (docs/audition-benchmark.md, audition7); and the calibration head in that room,
 where whatever the fit learns is the room's. Last, FABIAN in the same room at RT60 0.6 s, the
-control and the loop's default fit only (added in audition11: a second reverberation time; the two
-other label seeds since audition13). The
+control, the loop's default fit (added in audition11: a second reverberation time) and, since
+audition13, the two other label seeds. The
 room runs last twice as long (see :data:`CONDITIONS`). Then FABIAN anechoic with the talker moved
 to other places in the same scene (:data:`TALKER_PLACES`; added in audition12, after every other table:
 one talker position could make the loop's figures the scene's, not the loop's), the control, the
@@ -103,16 +103,15 @@ MODES = {"control": CrossModalConfig(min_labels=NEVER, max_labels=NEVER),
 #: far to the left, beside the chair. Each clears the scene's furniture and lies within the map's
 #: reach (the paper grid's 2.5 m: a talker beyond it is never ranged, so never labelled).
 TALKER_PLACES = ((0.0, 2.0), (45.0, 2.2), (-70.0, 1.5))
+#: The runs of the later tables (RT60 0.6 s, the talker's places): the control, the loop's default and the label seeds.
+_SEED_RUNS = ("control", "offset only", "label by angle", "angle then depth")
 CONDITIONS = {"FABIAN": ("fabian", 0.0, DURATION_S, tuple(MODES), None),
               "QU KEMAR (calibration head)": ("qu_kemar_3m", 0.0, DURATION_S, tuple(MODES), None),
               "FABIAN, room RT60 0.3 s": ("fabian", 0.3, 2.0 * DURATION_S, tuple(MODES), None),
               "QU KEMAR (calibration head), room RT60 0.3 s": ("qu_kemar_3m", 0.3, 2.0 * DURATION_S, tuple(MODES),
                                                                None),
-              "FABIAN, room RT60 0.6 s": ("fabian", 0.6, 2.0 * DURATION_S, ("control", "offset only", "label by angle",
-                                                                          "angle then depth"), None),
-              **{f"FABIAN, the talker at {az:+g} deg, {d:g} m": ("fabian", 0.0, DURATION_S,
-                                                                 ("control", "offset only", "label by angle",
-                                                                  "angle then depth"), (az, d))
+              "FABIAN, room RT60 0.6 s": ("fabian", 0.6, 2.0 * DURATION_S, _SEED_RUNS, None),
+              **{f"FABIAN, the talker at {az:+g} deg, {d:g} m": ("fabian", 0.0, DURATION_S, _SEED_RUNS, (az, d))
                  for az, d in TALKER_PLACES}}
 #: ``BVM_BENCH_XM_CONDITIONS``: a comma-separated subset of the table numbers (1-based), e.g. "3".
 _PICK = os.environ.get("BVM_BENCH_XM_CONDITIONS", "")
