@@ -23,7 +23,9 @@ scored after the blocks :data:`WALK_REPORT_BLOCKS` against the source's head-fra
 (how soon a walker is acquired, and whether it is kept). The tracker's default
 (:class:`~bvm.audition.tracker.TrackerConfig`: a small drift about a few angular speeds, audition11)
 against the earlier random walk (10 deg per sqrt(s), the speed 0 alone) and a random walk of the
-default's small drift, in both parts. ``BVM_BENCH_TURN_PARTS=turning,walking`` picks the parts.
+default's small drift, in both parts; and the default with a wandering mode beside its speeds
+(:data:`bvm.audition.tracker.WANDERING_TRACKER`, audition14), which follows a talker who starts
+walking sooner. ``BVM_BENCH_TURN_PARTS=turning,walking`` picks the parts.
 
 Peer on the same blocks: GCC-PHAT + Woodworth per block (radius fitted on the pool heads, as in
 ``bench_audition.py``), hemisphere by Wallach's rule: the world azimuth, either hemisphere,
@@ -48,7 +50,7 @@ from bvm.audition import AdaptationConfig, BinauralFrontEnd, adapt_model, fit_ad
 from bvm.audition.gcc import gcc_phat
 from bvm.audition.rooms import binaural_room_ir, random_room
 from bvm.audition.synthesis import add_sensor_noise
-from bvm.audition.tracker import DirectionTracker, TrackerConfig
+from bvm.audition.tracker import WANDERING_TRACKER, DirectionTracker, TrackerConfig
 
 #: Blocks per trial (0.5 s each) and the head's pan step per block, degrees (to the right).
 N_BLOCKS = 4
@@ -144,13 +146,14 @@ def _score(est: list[float], true: list[float]) -> tuple[float, float, float, fl
 #: The trackers compared: the default (both head hypotheses, ``front_back_cue_prior = 0.5``, a drift
 #: of 3 deg per sqrt(s) about the default speeds), one that always trusts the static front-back cues
 #: (prior 1: a single filter, the tracker of audition2-4), the random walk of audition5-10 (the speed 0
-#: alone, 10 deg per sqrt(s)), and a random walk of the default's drift (the speed 0 alone).
+#: alone, 10 deg per sqrt(s)), a random walk of the default's drift (the speed 0 alone), and the default
+#: with the wandering mode (:data:`bvm.audition.tracker.WANDERING_TRACKER`, audition14).
 TRACKERS = {"default": TrackerConfig(), "cues trusted": TrackerConfig(front_back_cue_prior=1.0),
             "random walk 10": TrackerConfig(drift_deg_per_sqrt_s=10.0, speeds_deg_per_s=(0.0,)),
-            "random walk 3": TrackerConfig(speeds_deg_per_s=(0.0,))}
+            "random walk 3": TrackerConfig(speeds_deg_per_s=(0.0,)), "wandering mode": WANDERING_TRACKER}
 #: Result columns: (pose, tracker or peer).
 COLUMNS = (("still", "default"), ("turning", "default"), ("turning", "cues trusted"), ("turning", "peer"),
-           ("turning", "random walk 10"), ("turning", "random walk 3"))
+           ("turning", "random walk 10"), ("turning", "random walk 3"), ("turning", "wandering mode"))
 #: ``BVM_BENCH_TURN_PARTS``: comma-separated parts to run, ``turning`` and ``walking`` (default both).
 PARTS = tuple(p.strip() for p in os.environ.get("BVM_BENCH_TURN_PARTS", "turning,walking").split(",") if p.strip())
 #: Blocks per walking trial (0.5 s each) and the source's angular speeds, deg/s (positive toward +theta).
@@ -220,8 +223,8 @@ def turning(samples, heads, tests, speech, cal_speech, poses, pans) -> None:
     """The turning table: a static talker, the head still or panning (module docstring)."""
     print("| test head | RT60 s | SNR dB | trials | still, tracked | **turning, tracked** | turning, tracked, "
           "cues trusted | turning, GCC-PHAT+Woodworth+Wallach | turning, random walk 10 (audition5-10) "
-          "| turning, random walk 3 | still, peer lateral |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "| turning, random walk 3 | turning, wandering mode (audition14) | still, peer lateral |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, head, model, pool in _folds(samples, heads):
         rng = np.random.default_rng(23)
         radius = b.fit_woodworth_radius([b._test_set(heads[k], k) for k in pool], cal_speech, rng)
@@ -268,10 +271,10 @@ def walking(samples, heads, speech) -> None:
     times = " / ".join(f"{b.BLOCK_S * k:g}" for k in WALK_REPORT_BLOCKS)
     print(f"\nWalking talker, {WALK_BLOCKS} blocks of {b.BLOCK_S} s, 30 dB, head still; median error (deg) "
           f"after {times} s, then p90 after the last")
-    names = ("default", "random walk 10", "random walk 3")
+    names = ("default", "random walk 10", "random walk 3", "wandering mode")
     print("| test head | RT60 s | speed deg/s | trials | the block alone | **default** | random walk 10 "
-          "(audition5-10) | random walk 3 |")
-    print("|---|---|---|---|---|---|---|---|")
+          "(audition5-10) | random walk 3 | wandering mode (audition14) |")
+    print("|---|---|---|---|---|---|---|---|---|")
     report = [k - 1 for k in WALK_REPORT_BLOCKS]
     for name, head, model, _ in _folds(samples, heads):
         t = b._test_set(head, name)

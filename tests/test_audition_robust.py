@@ -19,7 +19,8 @@ from bvm.audition.multicondition import (ConditionPlan, CueSamples, calibrate_po
                                          simulate_cues, site_log_ratios)
 from bvm.audition.rooms import Room, binaural_room_ir, random_room
 from bvm.audition.synthesis import add_sensor_noise
-from bvm.audition.tracker import DirectionTracker, TrackerConfig, predict_direction, predict_motion, update_direction
+from bvm.audition.tracker import (WANDERING_TRACKER, DirectionTracker, TrackerConfig, predict_direction, predict_motion,
+                                  update_direction)
 from bvm.datasets import data_path
 from bvm.grid import GridSpec
 from bvm.hrtf import SphereHead, load_sofa, load_ssr_wav, woodworth_itd_s
@@ -316,7 +317,7 @@ def test_tracker_model_averaging_against_the_direct_product_formula(speeds):
     lrs = [rng.normal(scale=1.5, size=(1, n)) for _ in pans_cells]
     prior = 0.3
     cfg = TrackerConfig(drift_deg_per_sqrt_s=1e-9, jump_probability=0.0, front_back_cue_prior=prior,
-                        speeds_deg_per_s=speeds, still_probability=0.6,
+                        speeds_deg_per_s=speeds, still_probability=0.6, wander_probability=0.0,
                         speed_hold_s=1e12)
     tr = _GivenLikelihoods(model, cfg)
     for d, lr in zip(pans_cells, lrs):
@@ -344,22 +345,28 @@ def test_tracker_model_averaging_against_the_direct_product_formula(speeds):
     assert np.allclose(tr.p[0], ref, atol=1e-12)
 
 
-def test_motion_prediction_against_direct_sums():
-    """``predict_motion`` written out: the speed transition (1 - r) [v = u] + r pi(v), then per speed a
-    wrapped normal of sigma = drift sqrt(dt) centred v dt + shift away, then the jump mixture."""
+@pytest.mark.parametrize("wander", [0.0, 0.2])
+def test_motion_prediction_against_direct_sums(wander):
+    """``predict_motion`` written out: the mode transition (1 - r) [v = u] + r pi(v), then per mode a
+    wrapped normal of sigma = drift sqrt(dt) centred v dt + shift away, then the jump mixture; with a
+    wandering mode, one more mode of speed 0 and its own drift, its prior taken from the moving speeds."""
     rng = np.random.default_rng(12)
     cfg = TrackerConfig(speeds_deg_per_s=(-20.0, 0.0, 10.0), still_probability=0.5, speed_hold_s=1.5,
-                        drift_deg_per_sqrt_s=20.0, jump_probability=0.05)
-    p = rng.random((3, 1, 72))
+                        drift_deg_per_sqrt_s=20.0, jump_probability=0.05, wander_probability=wander,
+                        wander_drift_deg_per_sqrt_s=30.0)
+    modes = [(-20.0, 20.0), (0.0, 20.0), (10.0, 20.0)] + ([(0.0, 30.0)] if wander else [])
+    pi = np.array([0.25 - wander / 2, 0.5, 0.25 - wander / 2] + ([wander] if wander else []))
+    n_m = len(modes)
+    p = rng.random((n_m, 1, 72))
     p /= p.sum()
     dt, shift = 0.5, -5.0  # whole 5-deg cells: predict_direction shifts by a linear phase
     q = predict_motion(p, config=cfg, dt_s=dt, shift_deg=shift)
-    pi = np.array([0.25, 0.5, 0.25])
+    assert np.allclose(cfg.speed_prior(), pi)
     r = 1.0 - math.exp(-dt / 1.5)
-    sigma = 20.0 * math.sqrt(dt)  # broad enough for the DFT kernel to equal the sampled one
     az = np.arange(72) * 5.0
-    ref = np.zeros((3, 72))
-    for k, v in enumerate((-20.0, 0.0, 10.0)):
+    ref = np.zeros((n_m, 72))
+    for k, (v, drift) in enumerate(modes):
+        sigma = drift * math.sqrt(dt)  # broad enough for the DFT kernel to equal the sampled one
         mixed = (1 - r) * p[k, 0] + r * pi[k] * p[:, 0].sum(axis=0)
         kern = np.zeros((72, 72))
         for j in range(72):
@@ -371,13 +378,14 @@ def test_motion_prediction_against_direct_sums():
     ref = 0.95 * ref + 0.05 * pi[:, None] / 72
     assert np.allclose(q[:, 0], ref, atol=1e-9)
     assert q.sum() == pytest.approx(1.0)
-    with pytest.raises(ValueError, match="n_speeds"):
+    with pytest.raises(ValueError, match="n_modes"):
         predict_motion(p[:2], config=cfg, dt_s=dt, shift_deg=0.0)
     with pytest.raises(ValueError, match="dt_s"):
         predict_motion(p, config=cfg, dt_s=-0.5, shift_deg=0.0)
     for bad in ({"speeds_deg_per_s": (10.0, 20.0)}, {"speeds_deg_per_s": (0.0, 0.0)}, {"still_probability": 0.0},
-                {"speed_hold_s": 0.0}):
-        with pytest.raises(ValueError, match=next(iter(bad))):
+                {"speed_hold_s": 0.0}, {"wander_probability": 0.7}, {"wander_probability": -0.1},
+                {"wander_probability": 0.1, "wander_drift_deg_per_sqrt_s": 0.0}):
+        with pytest.raises(ValueError, match=list(bad)[-1]):
             TrackerConfig(**bad)
 
 
@@ -418,6 +426,42 @@ def test_a_walking_source_is_followed_and_a_still_one_integrated():
             assert med["still"] >= 8.0 and med["earlier"] >= 5.0, med
         else:
             assert med["speeds"] <= 1.2 * med["still"] + 0.1, med
+
+
+def test_the_wandering_mode_follows_a_talker_who_starts_walking():
+    """The blocks of the test above (likelihood sd 8 deg, 3-deg noise), 40 trials, a source walking at
+    10 deg/s from the first block. The default tracker's still mode holds the estimate back until the
+    speed is identified: after 3 s the median error is above 6 deg. With the wandering mode
+    (:data:`WANDERING_TRACKER`: still 0.4, wandering 0.3, the moving speeds 0.3 as before) it is below
+    half that and below the lone random walk of 10 deg per sqrt(s) (the earlier tracker, which then
+    stays behind); after 6 s both have identified the speed (within 0.3 deg of each other). A still
+    source: the wandering mode costs nothing here (median within 1.2x + 0.1 deg at both reports)."""
+    model = _synthetic_model(360)
+    az = np.degrees(model.azimuth)
+    cfgs = {"wander": WANDERING_TRACKER, "default": TrackerConfig(),
+            "earlier": TrackerConfig(speeds_deg_per_s=(0.0,), drift_deg_per_sqrt_s=10.0)}
+    assert np.allclose(WANDERING_TRACKER.speed_prior().sum(), 1.0) and TrackerConfig().wander_probability == 0.0
+    report = [5, 11]  # after 3 s and 6 s (0.5-s blocks)
+    for speed in (10.0, 0.0):
+        rng = np.random.default_rng(21)
+        err = {k: np.zeros((40, len(report))) for k in cfgs}
+        for n in range(40):
+            noise, start = rng.normal(scale=3.0, size=12), float(rng.uniform(-150.0, 150.0))
+            for k, c in cfgs.items():
+                tr = _GivenLikelihoods(model, c)
+                for t, e in enumerate(noise):
+                    d = (az - (start + speed * 0.5 * t + e) + 180.0) % 360.0 - 180.0
+                    theta, _ = tr.step(SimpleNamespace(detected=True, lr=(-0.5 * (d / 8.0) ** 2)[None, :]), 0.5)
+                    if t in report:
+                        err[k][n, report.index(t)] = abs((math.degrees(theta) - start - speed * 0.5 * t + 180.0)
+                                                         % 360.0 - 180.0)
+        med = {k: np.median(v, axis=0) for k, v in err.items()}
+        if speed:
+            assert med["default"][0] > 6.0 and med["wander"][0] < 0.5 * med["default"][0], med
+            assert med["wander"][0] < med["earlier"][0], med
+            assert abs(med["wander"][1] - med["default"][1]) < 0.3 and med["earlier"][1] > 2.0, med
+        else:
+            assert np.all(med["wander"] <= 1.2 * med["default"] + 0.1), med
 
 
 def test_folded_hypothesis_takes_over_when_static_front_back_cues_lie():

@@ -17,7 +17,7 @@ from bvm.audition.config import AuditionConfig
 from bvm.audition.model import BinauralSensorModel, MixtureSensorModel, SourceEstimate
 from bvm.audition.synthesis import (BinauralSource, add_sensor_noise, load_binaural, load_sound, render_binaural,
                                     render_mixture)
-from bvm.audition.tracker import DirectionTracker, TrackerConfig
+from bvm.audition.tracker import WANDERING_TRACKER, DirectionTracker, TrackerConfig
 
 __all__ = [
     "AdaptationConfig",
@@ -34,6 +34,7 @@ __all__ = [
     "MixtureSensorModel",
     "SourceEstimate",
     "TrackerConfig",
+    "WANDERING_TRACKER",
     "adapt_model",
     "add_sensor_noise",
     "calibrate",

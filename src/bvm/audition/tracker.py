@@ -21,7 +21,12 @@ shifts the state by ``-d_pan_rad`` (head-frame azimuths of a fixed source move a
 Blocks without a detection only predict. With the speed 0 alone this is the random walk of
 earlier versions; a single random walk must choose between integrating a still talker's blocks
 (small ``sigma``) and following a walking one (large ``sigma``), the speeds do both
-(``benchmarks/bench_audition_turns.py``, docs/audition-benchmark.md, audition11).
+(``benchmarks/bench_audition_turns.py``, docs/audition-benchmark.md, audition11). A talker who
+has just started walking is neither: until a speed is identified, the still mode lags behind.
+An optional wandering mode (``wander_probability > 0``) is one more motion mode of speed 0 and a
+broad sway ``wander_drift_deg_per_sqrt_s`` (the earlier random walk, now beside the speeds):
+it follows such a talker in the meantime, at a small cost to a still one (:data:`WANDERING_TRACKER`;
+docs/audition-benchmark.md, audition14).
 
 **Can this head's static front-back cues be trusted?** On a head the model was not calibrated
 on they can be wrong for whole regions, block after block (a rigid sphere has none, yet a model
@@ -56,7 +61,8 @@ from scipy.special import logsumexp
 from bvm.audition.binaural import BinauralCues
 from bvm.audition.model import BinauralSensorModel, front_back_mirror, parabolic_peak_azimuth
 
-__all__ = ["DirectionTracker", "TrackerConfig", "predict_direction", "predict_motion", "update_direction"]
+__all__ = ["WANDERING_TRACKER", "DirectionTracker", "TrackerConfig", "predict_direction", "predict_motion",
+           "update_direction"]
 
 #: Angular speeds of the default motion modes, deg/s: still, and walking past at up to 40 deg/s (a
 #: talker walking at about 1 m/s, 1.5 m away) in steps of 10 deg/s.
@@ -72,7 +78,10 @@ class TrackerConfig:
     source keeps its speed (s); ``jump_probability``: per block, the chance that the source is anywhere (a new talker);
     ``front_back_cue_prior``: prior probability that the head's static front-back cues hold
     (module docstring; 0.5 = no opinion, 1.0 = always trusted: a single filter on the likelihood
-    as it is, the earlier tracker; 0.0 = front-back from head turns alone).
+    as it is, the earlier tracker; 0.0 = front-back from head turns alone);
+    ``wander_probability``: prior probability of the wandering mode (speed 0, sway
+    ``wander_drift_deg_per_sqrt_s`` deg per sqrt(s); 0 = no such mode), taken beside
+    ``still_probability`` from the moving speeds' share.
 
     How the defaults were chosen (docs/audition-benchmark.md, audition11): the drift among 2, 3, 5
     and 10 deg per sqrt(s) on the five design heads' turning trials of ``bench_audition_turns.py``
@@ -83,7 +92,7 @@ class TrackerConfig:
     less likely than a still source (with a still prior of 0.5 it is not). The blind head (FABIAN)
     was only reported.
     ``TrackerConfig(drift_deg_per_sqrt_s=10.0, speeds_deg_per_s=(0.0,))`` is the tracker of
-    audition5-10.
+    audition5-10; :data:`WANDERING_TRACKER` adds the wandering mode (audition14).
     """
 
     drift_deg_per_sqrt_s: float = 3.0
@@ -92,6 +101,8 @@ class TrackerConfig:
     speed_hold_s: float = 10.0
     jump_probability: float = 0.02
     front_back_cue_prior: float = 0.5
+    wander_probability: float = 0.0
+    wander_drift_deg_per_sqrt_s: float = 10.0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.drift_deg_per_sqrt_s) and self.drift_deg_per_sqrt_s > 0):
@@ -104,6 +115,11 @@ class TrackerConfig:
         object.__setattr__(self, "speeds_deg_per_s", sp)
         if not 0.0 < self.still_probability <= 1.0:
             raise ValueError(f"still_probability must be a probability in (0, 1], got {self.still_probability}")
+        if not (0.0 <= self.wander_probability < 1.0 and self.still_probability + self.wander_probability <= 1.0):
+            raise ValueError(f"wander_probability must be in [0, 1) with still_probability + wander_probability "
+                             f"<= 1, got {self.wander_probability} (still_probability {self.still_probability})")
+        if not (math.isfinite(self.wander_drift_deg_per_sqrt_s) and self.wander_drift_deg_per_sqrt_s > 0):
+            raise ValueError(f"wander_drift_deg_per_sqrt_s must be > 0, got {self.wander_drift_deg_per_sqrt_s}")
         if not (math.isfinite(self.speed_hold_s) and self.speed_hold_s > 0):
             raise ValueError(f"speed_hold_s must be > 0 seconds, got {self.speed_hold_s}")
         if not 0.0 <= self.jump_probability < 1.0:
@@ -111,12 +127,43 @@ class TrackerConfig:
         if not 0.0 <= self.front_back_cue_prior <= 1.0:
             raise ValueError(f"front_back_cue_prior must be a probability in [0, 1], got {self.front_back_cue_prior}")
 
-    def speed_prior(self) -> NDArray[np.float64]:
-        """``pi(v)`` over :attr:`speeds_deg_per_s`: ``still_probability`` on 0, the rest shared equally."""
+    @property
+    def wanders(self) -> bool:
+        """Whether the motion modes include the wandering one (``wander_probability > 0``)."""
+        return self.wander_probability > 0.0
+
+    def mode_speeds(self) -> NDArray[np.float64]:
+        """Angular speed of every motion mode, deg/s: :attr:`speeds_deg_per_s`, then 0 for the
+        wandering mode when there is one."""
         sp = np.asarray(self.speeds_deg_per_s)
+        return np.append(sp, 0.0) if self.wanders else sp
+
+    def mode_drifts(self) -> NDArray[np.float64]:
+        """Random-walk spread of every motion mode (deg per sqrt(s)): ``drift_deg_per_sqrt_s`` for the
+        speeds, ``wander_drift_deg_per_sqrt_s`` for the wandering mode."""
+        n = len(self.speeds_deg_per_s)
+        d = np.full(n, self.drift_deg_per_sqrt_s)
+        return np.append(d, self.wander_drift_deg_per_sqrt_s) if self.wanders else d
+
+    def speed_prior(self) -> NDArray[np.float64]:
+        """``pi(v)`` over the motion modes (:meth:`mode_speeds`): ``still_probability`` on the speed 0,
+        ``wander_probability`` on the wandering mode, the other speeds sharing the rest equally."""
+        sp = np.asarray(self.speeds_deg_per_s)
+        wander = (self.wander_probability,) if self.wanders else ()
         if sp.size == 1:
-            return np.ones(1)
-        return np.where(sp == 0.0, self.still_probability, (1.0 - self.still_probability) / (sp.size - 1))
+            return np.array([1.0 - self.wander_probability, *wander])
+        moving = (1.0 - self.still_probability - self.wander_probability) / (sp.size - 1)
+        return np.append(np.where(sp == 0.0, self.still_probability, moving), wander)
+
+
+#: The default tracker with the wandering mode (audition14): still 0.4, wandering 0.3 (sway 10 deg per
+#: sqrt(s), the earlier random walk), the moving speeds sharing 0.3 as in the default. A talker who
+#: starts walking is followed sooner (``bench_audition_turns.py``, walking, four real design heads,
+#: 10 deg/s after 3 s: 4.8 deg against the default's 6.9 anechoic, 10.0 against 12.3 at RT60 0.3 s);
+#: a still talker heard while the head turns integrates a little less (lateral error after 4 blocks,
+#: 30 dB, mean over the five design heads 1.38 against 1.33 deg; the sphere 1.38 against 1.21).
+#: Not the default: the turning figures are issue 12's, the walker's first seconds are not.
+WANDERING_TRACKER = TrackerConfig(still_probability=0.4, wander_probability=0.3)
 
 
 def predict_direction(p: NDArray[np.float64], *, sigma_deg: float, shift_deg: float, jump_probability: float
@@ -136,27 +183,34 @@ def predict_direction(p: NDArray[np.float64], *, sigma_deg: float, shift_deg: fl
     return (1.0 - jump_probability) * q + jump_probability / q.size
 
 
-def _blur_and_shift(p: NDArray[np.float64], sigma_deg: float, shift_deg: NDArray[np.float64]) -> NDArray[np.float64]:
+def _blur_and_shift(p: NDArray[np.float64], sigma_deg: float | NDArray[np.float64], shift_deg: NDArray[np.float64]
+                    ) -> NDArray[np.float64]:
     """Circular convolution of ``p`` along its last axis (a regular periodic azimuth grid) with a wrapped
-    normal of ``sigma_deg`` centred ``shift_deg`` away (a scalar, or one shift per slice of the first
-    axis), clipped at 0; not renormalised."""
+    normal of ``sigma_deg`` centred ``shift_deg`` away (each a scalar, or one value per slice of the
+    first axis), clipped at 0; not renormalised."""
     n = p.shape[-1]
     k = np.fft.rfftfreq(n, d=360.0 / n)  # cycles per degree
+
+    def per_slice(v: NDArray[np.float64]) -> NDArray[np.float64]:
+        return v.reshape(v.shape + (1,) * (p.ndim - v.ndim))
+
+    shift, sigma = per_slice(np.asarray(shift_deg)), per_slice(np.asarray(sigma_deg, dtype=np.float64))
     # wrapped normal's Fourier coefficients exp(-2 pi^2 k^2 s^2), shift -> exp(-2 pi i k shift)
-    shift = shift_deg.reshape(shift_deg.shape + (1,) * (p.ndim - shift_deg.ndim))
-    kern = np.exp(-2.0 * math.pi ** 2 * (k * sigma_deg) ** 2 - 2j * math.pi * k * shift)
+    kern = np.exp(-2.0 * math.pi ** 2 * (k * sigma) ** 2 - 2j * math.pi * k * shift)
     return np.maximum(np.fft.irfft(np.fft.rfft(p, axis=-1) * kern, n=n, axis=-1), 0.0)
 
 
 def predict_motion(p: NDArray[np.float64], *, config: TrackerConfig, dt_s: float, shift_deg: float
                    ) -> NDArray[np.float64]:
-    """Prediction of the joint ``p`` ``(n_speeds, n_el, n_az)`` of speed (``config.speeds_deg_per_s``)
-    and direction (sums to 1) over ``dt_s`` seconds, every state also shifted by ``shift_deg``
-    (minus the head turn): the module docstring's speed and predict lines.
+    """Prediction of the joint ``p`` ``(n_modes, n_el, n_az)`` of motion mode (``config.mode_speeds()``:
+    the speeds, then the wandering mode if any) and direction (sums to 1) over ``dt_s`` seconds, every
+    state also shifted by ``shift_deg`` (minus the head turn): the module docstring's speed and
+    predict lines.
 
-    Per speed ``v`` after the speed transition, what :func:`predict_direction` does with the shift
-    ``shift_deg + v dt_s`` and no jumps (all speeds in one FFT), keeping that speed's mass; then the
-    jump mixture, the new talker's speed drawn from ``pi`` (:meth:`TrackerConfig.speed_prior`).
+    Per mode ``v`` after the mode transition, what :func:`predict_direction` does with the shift
+    ``shift_deg + v dt_s``, the mode's drift (``config.mode_drifts()``) and no jumps (all modes in
+    one FFT), keeping that mode's mass; then the jump mixture, the new talker's mode drawn from
+    ``pi`` (:meth:`TrackerConfig.speed_prior`).
 
     >>> cfg = TrackerConfig(speeds_deg_per_s=(0.0, 20.0), drift_deg_per_sqrt_s=1e-6, jump_probability=0.0)
     >>> p = np.zeros((2, 1, 360)); p[1, 0, 100] = 1.0          # at index 100, moving at +20 deg/s
@@ -164,17 +218,17 @@ def predict_motion(p: NDArray[np.float64], *, config: TrackerConfig, dt_s: float
     >>> int(np.argmax(q[1, 0])), round(float(q.sum()), 6)     # 10 deg on (1-deg grid)
     (110, 1.0)
     """
-    speeds = np.asarray(config.speeds_deg_per_s)
+    speeds = config.mode_speeds()
     if p.ndim != 3 or p.shape[0] != speeds.size:
-        raise ValueError(f"p must have shape (n_speeds={speeds.size}, n_el, n_az), got {p.shape}")
+        raise ValueError(f"p must have shape (n_modes={speeds.size}, n_el, n_az), got {p.shape}")
     if not (math.isfinite(dt_s) and dt_s >= 0):
         raise ValueError(f"dt_s must be >= 0 seconds, got {dt_s}")
     prior = config.speed_prior()
     # P(v | u) = (1 - r) [v = u] + r pi(v), r = 1 - exp(-dt / tau)
     r = -math.expm1(-dt_s / config.speed_hold_s)
     mixed = (1.0 - r) * p + r * prior[:, None, None] * p.sum(axis=0)[None]
-    sigma = config.drift_deg_per_sqrt_s * math.sqrt(dt_s)
-    out = _blur_and_shift(mixed, sigma, shift_deg + speeds * dt_s)  # every speed in one FFT
+    sigma = config.mode_drifts() * math.sqrt(dt_s)
+    out = _blur_and_shift(mixed, sigma, shift_deg + speeds * dt_s)  # every mode in one FFT
     mass, got = mixed.sum(axis=(1, 2)), out.sum(axis=(1, 2))
     out *= np.divide(mass, got, out=np.zeros_like(mass), where=got > 0)[:, None, None]  # each speed keeps its mass
     eps = config.jump_probability
@@ -226,10 +280,11 @@ def peak_azimuth(p_row: NDArray[np.float64], azimuth: NDArray[np.float64], j: in
 class DirectionTracker:
     """Thin stateful wrapper: ``step(cues, dt_s, d_pan_rad) -> (theta, phi)`` head-frame MAP (rad).
 
-    The state lives on ``model``'s table directions and the config's speeds, the directions uniform
-    and the speeds at their prior at the start: ``p_joint`` ``(2, n_speeds, n_el, n_az)`` the joint of
-    speed and direction under each head hypothesis (:data:`HYPOTHESES`), ``hypothesis_probability``
-    ``(2,)`` their weights; ``p_given`` ``(2, n_el, n_az)`` and ``p`` ``(n_el, n_az)`` (the
+    The state lives on ``model``'s table directions and the config's motion modes, the directions uniform
+    and the motion modes at their prior at the start: ``p_joint`` ``(2, n_modes, n_el, n_az)`` the
+    joint of motion mode (:meth:`TrackerConfig.mode_speeds`) and direction under each head
+    hypothesis (:data:`HYPOTHESES`), ``hypothesis_probability`` ``(2,)`` their weights; ``p_given``
+    ``(2, n_el, n_az)`` and ``p`` ``(n_el, n_az)`` (the
     model-averaged posterior) marginalise it.
     """
 
@@ -264,7 +319,7 @@ class DirectionTracker:
     def speed_deg_per_s(self) -> float:
         """Posterior mean angular speed of the source, deg/s (positive toward +theta, head frame)."""
         p_v = np.tensordot(self.hypothesis_probability, self.p_joint.sum(axis=(2, 3)), axes=1)
-        return float(np.dot(p_v, self.config.speeds_deg_per_s))
+        return float(np.dot(p_v, self.config.mode_speeds()))
 
     def direction_log_likelihood(self, cues: BinauralCues) -> NDArray[np.float64]:
         """``(n_el, n_az)``: the capped tempered log-ratio, distances marginalised (equal weights)."""
