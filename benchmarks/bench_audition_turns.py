@@ -68,6 +68,9 @@ if SUBSTEPS < 1:
 ADAPT_LABELS = int(os.environ.get("BVM_BENCH_ADAPT_LABELS", "0"))
 if ADAPT_LABELS < 0:
     raise ValueError(f"BVM_BENCH_ADAPT_LABELS must be >= 0, got {ADAPT_LABELS}")
+#: ``BVM_BENCH_TURN_SEED``: the seed of the turning trials' draws (speech segments, noise, rooms); 23 (default)
+#: is the tables' (audition5, audition11); other seeds measure how much one run moves (audition6, audition14).
+TURN_SEED = int(os.environ.get("BVM_BENCH_TURN_SEED", "23"))
 #: Crossfade between the impulse responses of consecutive poses within a block, seconds.
 CROSSFADE_S = 0.005
 #: Test conditions: (RT60 s, 0 = anechoic; SNR dB).
@@ -226,7 +229,7 @@ def turning(samples, heads, tests, speech, cal_speech, poses, pans) -> None:
           "| turning, random walk 3 | turning, wandering mode (audition14) | still, peer lateral |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, head, model, pool in _folds(samples, heads):
-        rng = np.random.default_rng(23)
+        rng = np.random.default_rng(TURN_SEED)
         radius = b.fit_woodworth_radius([b._test_set(heads[k], k) for k in pool], cal_speech, rng)
         t = b._test_set(head, name)
         idx = b._test_directions(t)
