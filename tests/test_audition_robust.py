@@ -384,9 +384,13 @@ def test_motion_prediction_against_direct_sums(wander):
         predict_motion(p, config=cfg, dt_s=-0.5, shift_deg=0.0)
     for bad in ({"speeds_deg_per_s": (10.0, 20.0)}, {"speeds_deg_per_s": (0.0, 0.0)}, {"still_probability": 0.0},
                 {"speed_hold_s": 0.0}, {"wander_probability": 0.7}, {"wander_probability": -0.1},
-                {"wander_probability": 0.1, "wander_drift_deg_per_sqrt_s": 0.0}):
-        with pytest.raises(ValueError, match=list(bad)[-1]):
+                {"wander_probability": 1.0, "speeds_deg_per_s": (0.0,)},
+                {"wander_drift_deg_per_sqrt_s": 0.0, "wander_probability": 0.1}):
+        with pytest.raises(ValueError, match=list(bad)[0]):
             TrackerConfig(**bad)
+    # the speed 0 alone: the wandering mode's prior comes from the still mode's (still_probability unused)
+    lone = TrackerConfig(speeds_deg_per_s=(0.0,), wander_probability=0.5)
+    assert np.allclose(lone.speed_prior(), [0.5, 0.5]) and np.allclose(lone.mode_drifts(), [3.0, 10.0])
 
 
 def test_a_walking_source_is_followed_and_a_still_one_integrated():

@@ -81,7 +81,8 @@ class TrackerConfig:
     as it is, the earlier tracker; 0.0 = front-back from head turns alone);
     ``wander_probability``: prior probability of the wandering mode (speed 0, sway
     ``wander_drift_deg_per_sqrt_s`` deg per sqrt(s); 0 = no such mode), taken beside
-    ``still_probability`` from the moving speeds' share.
+    ``still_probability`` from the moving speeds' share (with the speed 0 alone, from the still
+    mode's).
 
     How the defaults were chosen (docs/audition-benchmark.md, audition11): the drift among 2, 3, 5
     and 10 deg per sqrt(s) on the five design heads' turning trials of ``bench_audition_turns.py``
@@ -115,9 +116,11 @@ class TrackerConfig:
         object.__setattr__(self, "speeds_deg_per_s", sp)
         if not 0.0 < self.still_probability <= 1.0:
             raise ValueError(f"still_probability must be a probability in (0, 1], got {self.still_probability}")
-        if not (0.0 <= self.wander_probability < 1.0 and self.still_probability + self.wander_probability <= 1.0):
-            raise ValueError(f"wander_probability must be in [0, 1) with still_probability + wander_probability "
-                             f"<= 1, got {self.wander_probability} (still_probability {self.still_probability})")
+        if not 0.0 <= self.wander_probability < 1.0:
+            raise ValueError(f"wander_probability must be in [0, 1), got {self.wander_probability}")
+        if len(sp) > 1 and self.still_probability + self.wander_probability > 1.0:
+            raise ValueError(f"still_probability + wander_probability must be <= 1 (the moving speeds share the "
+                             f"rest), got {self.still_probability} + {self.wander_probability}")
         if not (math.isfinite(self.wander_drift_deg_per_sqrt_s) and self.wander_drift_deg_per_sqrt_s > 0):
             raise ValueError(f"wander_drift_deg_per_sqrt_s must be > 0, got {self.wander_drift_deg_per_sqrt_s}")
         if not (math.isfinite(self.speed_hold_s) and self.speed_hold_s > 0):
