@@ -106,6 +106,9 @@ MIRROR = MIRROR_NAME == "1"
 #: ``BVM_BENCH_PARTS``: comma-separated parts of :func:`main` to run (default all):
 #: speed, accuracy, elevation, distance, own, pauses.
 PARTS = tuple(p.strip() for p in os.environ.get("BVM_BENCH_PARTS", "").split(",") if p.strip())
+#: ``BVM_BENCH_TRIAL_SEED``: the seed of the accuracy part's trial draws (speech segments, noise, rooms) per
+#: fold; 11 (default) is the tables'; other seeds measure how much one run moves (audition14).
+TRIAL_SEED = int(os.environ.get("BVM_BENCH_TRIAL_SEED", "11"))
 FS = 16000.0
 CAL_SOUNDS = ("cmu_arctic_us_axb_a0004.wav", "cmu_arctic_us_axb_a0005.wav", "cmu_arctic_us_axb_a0006.wav")
 TEST_SOUNDS = ("cmu_arctic_us_aew_a0001.wav", "cmu_arctic_us_aew_a0002.wav", "cmu_arctic_us_aew_a0003.wav",
@@ -337,7 +340,7 @@ def leave_one_head_out() -> tuple[list[tuple], list[tuple], dict]:
             continue
         model, pool = pool_model(samples, test_name)
         info.setdefault("weights", {})[test_name] = (model.itd_weight, model.ild_weight, model.fb_weight)
-        rng = np.random.default_rng(11)
+        rng = np.random.default_rng(TRIAL_SEED)
         radius = fit_woodworth_radius([_test_set(heads[k], k) for k in pool], cal_speech, rng)
         info.setdefault("radius_m", {})[test_name] = radius
         t = _test_set(test_head, test_name)
