@@ -393,6 +393,21 @@ def test_motion_prediction_against_direct_sums(wander):
     assert np.allclose(lone.speed_prior(), [0.5, 0.5]) and np.allclose(lone.mode_drifts(), [3.0, 10.0])
 
 
+def _track_synthetic_walk(model, cfg: TrackerConfig, speed: float, start: float, noise: np.ndarray
+                          ) -> tuple[np.ndarray, float]:
+    """0.5-s blocks whose likelihood peaks (sd 8 deg) at a source walking at ``speed`` deg/s from ``start``
+    deg, plus ``noise`` (deg, one per block): the tracker's absolute error (deg) after every block, and its
+    final speed estimate (deg/s)."""
+    az = np.degrees(model.azimuth)
+    tr = _GivenLikelihoods(model, cfg)
+    errs = np.zeros(noise.size)
+    for t, e in enumerate(noise):
+        d = (az - (start + speed * 0.5 * t + e) + 180.0) % 360.0 - 180.0
+        theta, _ = tr.step(SimpleNamespace(detected=True, lr=(-0.5 * (d / 8.0) ** 2)[None, :]), 0.5)
+        errs[t] = abs((math.degrees(theta) - start - speed * 0.5 * t + 180.0) % 360.0 - 180.0)
+    return errs, tr.speed_deg_per_s()
+
+
 def test_a_walking_source_is_followed_and_a_still_one_integrated():
     """Blocks whose likelihood peaks, with 3-deg noise, where a source is (sd 8 deg, the breadth of one
     block's posterior on an unseen head), 10 blocks of 0.5 s, 30 trials. A source walking at 30 deg/s:
@@ -401,27 +416,17 @@ def test_a_walking_source_is_followed_and_a_still_one_integrated():
     broad random walk of the earlier tracker (10 deg per sqrt(s)) by more than 5. A still source: the
     speeds cost nothing against the random walk (median within 1.2x + 0.1 deg)."""
     model = _synthetic_model(360)
-    az = np.degrees(model.azimuth)
     rng = np.random.default_rng(21)
     cfgs = {"speeds": TrackerConfig(), "still": TrackerConfig(speeds_deg_per_s=(0.0,)),
             "earlier": TrackerConfig(speeds_deg_per_s=(0.0,), drift_deg_per_sqrt_s=10.0)}
-
-    def run(cfg, speed, start, noise):
-        tr = _GivenLikelihoods(model, cfg)
-        for t, e in enumerate(noise):
-            d = (az - (start + speed * 0.5 * t + e) + 180.0) % 360.0 - 180.0
-            theta, _ = tr.step(SimpleNamespace(detected=True, lr=(-0.5 * (d / 8.0) ** 2)[None, :]), 0.5)
-        truth = start + speed * 0.5 * (noise.size - 1)
-        return abs((math.degrees(theta) - truth + 180.0) % 360.0 - 180.0), tr.speed_deg_per_s()
-
     for speed in (30.0, 0.0):
         err = {k: [] for k in cfgs}
         v_hat = []
         for _ in range(30):
             noise, start = rng.normal(scale=3.0, size=10), float(rng.uniform(-150.0, 150.0))
             for k, c in cfgs.items():
-                e, v = run(c, speed, start, noise)
-                err[k].append(e)
+                errs, v = _track_synthetic_walk(model, c, speed, start, noise)
+                err[k].append(errs[-1])
                 if k == "speeds":
                     v_hat.append(v)
         med = {k: float(np.median(v)) for k, v in err.items()}
@@ -441,7 +446,6 @@ def test_the_wandering_mode_follows_a_talker_who_starts_walking():
     stays behind); after 6 s both have identified the speed (within 0.3 deg of each other). A still
     source: the wandering mode costs nothing here (median within 1.2x + 0.1 deg at both reports)."""
     model = _synthetic_model(360)
-    az = np.degrees(model.azimuth)
     cfgs = {"wander": WANDERING_TRACKER, "default": TrackerConfig(),
             "earlier": TrackerConfig(speeds_deg_per_s=(0.0,), drift_deg_per_sqrt_s=10.0)}
     assert np.allclose(WANDERING_TRACKER.speed_prior().sum(), 1.0) and TrackerConfig().wander_probability == 0.0
@@ -452,13 +456,7 @@ def test_the_wandering_mode_follows_a_talker_who_starts_walking():
         for n in range(40):
             noise, start = rng.normal(scale=3.0, size=12), float(rng.uniform(-150.0, 150.0))
             for k, c in cfgs.items():
-                tr = _GivenLikelihoods(model, c)
-                for t, e in enumerate(noise):
-                    d = (az - (start + speed * 0.5 * t + e) + 180.0) % 360.0 - 180.0
-                    theta, _ = tr.step(SimpleNamespace(detected=True, lr=(-0.5 * (d / 8.0) ** 2)[None, :]), 0.5)
-                    if t in report:
-                        err[k][n, report.index(t)] = abs((math.degrees(theta) - start - speed * 0.5 * t + 180.0)
-                                                         % 360.0 - 180.0)
+                err[k][n] = _track_synthetic_walk(model, c, speed, start, noise)[0][report]
         med = {k: np.median(v, axis=0) for k, v in err.items()}
         if speed:
             assert med["default"][0] > 6.0 and med["wander"][0] < 0.5 * med["default"][0], med

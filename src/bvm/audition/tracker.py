@@ -233,7 +233,7 @@ def predict_motion(p: NDArray[np.float64], *, config: TrackerConfig, dt_s: float
     sigma = config.mode_drifts() * math.sqrt(dt_s)
     out = _blur_and_shift(mixed, sigma, shift_deg + speeds * dt_s)  # every mode in one FFT
     mass, got = mixed.sum(axis=(1, 2)), out.sum(axis=(1, 2))
-    out *= np.divide(mass, got, out=np.zeros_like(mass), where=got > 0)[:, None, None]  # each speed keeps its mass
+    out *= np.divide(mass, got, out=np.zeros_like(mass), where=got > 0)[:, None, None]  # each mode keeps its mass
     eps = config.jump_probability
     return (1.0 - eps) * out + eps * prior[:, None, None] / (p.shape[1] * p.shape[2])
 
@@ -283,12 +283,11 @@ def peak_azimuth(p_row: NDArray[np.float64], azimuth: NDArray[np.float64], j: in
 class DirectionTracker:
     """Thin stateful wrapper: ``step(cues, dt_s, d_pan_rad) -> (theta, phi)`` head-frame MAP (rad).
 
-    The state lives on ``model``'s table directions and the config's motion modes, the directions uniform
-    and the motion modes at their prior at the start: ``p_joint`` ``(2, n_modes, n_el, n_az)`` the
+    The state lives on ``model``'s table directions and the config's motion modes, the directions
+    uniform and the modes at their prior at the start: ``p_joint`` ``(2, n_modes, n_el, n_az)`` the
     joint of motion mode (:meth:`TrackerConfig.mode_speeds`) and direction under each head
     hypothesis (:data:`HYPOTHESES`), ``hypothesis_probability`` ``(2,)`` their weights; ``p_given``
-    ``(2, n_el, n_az)`` and ``p`` ``(n_el, n_az)`` (the
-    model-averaged posterior) marginalise it.
+    ``(2, n_el, n_az)`` and ``p`` ``(n_el, n_az)`` (the model-averaged posterior) marginalise it.
     """
 
     #: The head hypotheses, in the order of ``p_given`` and ``hypothesis_probability``.
